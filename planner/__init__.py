@@ -1,0 +1,1 @@
+"""Correction limits, kinematic feasibility, distribution to application robots."""
