@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable
 
 from pathcorr.errors import PathcorrError
 
@@ -30,6 +29,22 @@ def _cell_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run(args: argparse.Namespace) -> int:
+    import json
+
+    from pathcorr.cellfile import load_cell
+    from pathcorr.job import run_job
+    from pathcorr.runreport import run_json, run_text
+
+    result = run_job(load_cell(args.cell), seed=args.seed, mode=args.motion)
+    print(run_text(result))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(run_json(result), fh, indent=1)
+        print(f"\nwrote {args.json}")
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pathcorr", description="Offline path correction for robot cells with a laser stripe sensor."
@@ -44,13 +59,16 @@ def _build_parser() -> argparse.ArgumentParser:
     check = cell.add_parser("check", help="validate a cell file; exit code 0 if valid, 1 with the errors")
     check.add_argument("path")
     check.set_defaults(func=_cell_check)
-    for register in COMMANDS:
-        register(sub)
+    run = sub.add_parser(
+        "run", help="train the cell, perform one measurement run on the simulator, report the corrections"
+    )
+    run.add_argument("--cell", default=None, help="cell file (default: the embedded default cell)")
+    run.add_argument("--seed", type=int, default=None, help="random seed (default: the cell's seed)")
+    run.add_argument("--motion", choices=("flyby", "stop"), default="flyby",
+                     help="measurement motion: fly-by (approximate positioning) or stop-and-go")
+    run.add_argument("--json", default=None, metavar="FILE", help="also write the run as JSON")
+    run.set_defaults(func=_run)
     return parser
-
-
-COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = []
-"""Registration functions of the further subcommands (run, serve, recompute, study, ...)."""
 
 
 def main(argv: list[str] | None = None) -> int:

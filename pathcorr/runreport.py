@@ -1,0 +1,123 @@
+"""Reports of a simulated job: the per-point table, the summary and the run JSON.
+
+Units at this edge: mm and degrees. The JSON format is documented in docs/run-json.md.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pathcorr import __version__
+from pathcorr.geometry import correction_to_mm_deg, dof_indices
+from pathcorr.job import JobResult, Score
+from pathcorr.report import table
+
+RUN_JSON_FORMAT = "pathcorr-run/1"
+
+
+def _trained(values: np.ndarray, dofs: tuple[str, ...]) -> str:
+    """The trained DOFs of a correction (6,) in mm / deg as one compact string."""
+    v = correction_to_mm_deg(values)[dof_indices(dofs)]
+    return " ".join("nan" if not np.isfinite(x) else f"{x:+.3f}" for x in v)
+
+
+def point_table(result: JobResult) -> str:
+    """One row per correction point: eq. 8 correction, truth, error and flags."""
+    c, truth = result.corrections, result.truth.trained
+    rows = []
+    for i, p in enumerate(result.cell.measurement.points):
+        rows.append([
+            p.name, p.feature, ",".join(p.dofs), _trained(c.eq8[i], p.dofs),
+            _trained(truth[i], p.dofs), _trained(c.eq8[i] - truth[i], p.dofs),
+            "; ".join(result.flags(i)) or "-",
+        ])
+    return table(
+        ["point", "feature", "DOFs", "eq. 8 [mm|deg]", "truth [mm|deg]", "error [mm|deg]", "flags"], rows
+    )
+
+
+def _score_row(name: str, s: Score) -> list[object]:
+    return [name, s.rms_translation * 1e3, s.max_translation * 1e3,
+            np.degrees(s.rms_rotation), np.degrees(s.max_rotation), s.points]
+
+
+SCORE_LABELS = {
+    "none": "no correction",
+    "eq7": "paper eq. 7 (no compensation)",
+    "eq8": "paper eq. 8 (compensated)",
+}
+
+
+def summary_table(result: JobResult) -> str:
+    """RMS and max error of each method against the simulator's truth (trained DOFs)."""
+    rows = [_score_row(SCORE_LABELS.get(k, k), s) for k, s in result.scores().items()]
+    return table(["method", "RMS [mm]", "max [mm]", "RMS [deg]", "max [deg]", "points"], rows)
+
+
+def training_lines(result: JobResult) -> list[str]:
+    """One line per ill-posed training (unobservable or ill-conditioned DOFs)."""
+    return [
+        t.summary(p.name)
+        for p, t in zip(result.cell.measurement.points, result.trainings, strict=True)
+        if t.is_ill_posed
+    ]
+
+
+def run_text(result: JobResult) -> str:
+    """The whole human-readable report of a job."""
+    cell = result.cell
+    head = [
+        f"cell {cell.name!r}, seed {result.seed}, motion {result.mode}: "
+        f"{len(cell.measurement.points)} correction points, measurement run "
+        f"{result.raw.motion_time:.2f} s",
+        "corrections in each point's training frame (x along the seam, z the surface normal)",
+        "",
+    ]
+    ill = training_lines(result)
+    train = ["training: all points well-posed"] if not ill else ["training: ill-posed points:", *ill]
+    return "\n".join([*head, *train, "", point_table(result), "", summary_table(result)])
+
+
+def _mm_deg(v: np.ndarray) -> list[float | None]:
+    return [None if not np.isfinite(x) else round(float(x), 6) for x in correction_to_mm_deg(v)]
+
+
+def _score_json(s: Score) -> dict[str, float | int]:
+    return {
+        "rms_mm": s.rms_translation * 1e3, "max_mm": s.max_translation * 1e3,
+        "rms_deg": float(np.degrees(s.rms_rotation)), "max_deg": float(np.degrees(s.max_rotation)),
+        "points": s.points,
+    }
+
+
+def run_json(result: JobResult) -> dict:
+    """The run as a JSON-ready dict (format :data:`RUN_JSON_FORMAT`, docs/run-json.md)."""
+    c, truth = result.corrections, result.truth
+    eq8_wobj = c.in_wobj(c.eq8)
+    points = []
+    for i, p in enumerate(result.cell.measurement.points):
+        t = result.trainings[i]
+        points.append({
+            "name": p.name, "feature": p.feature, "at_mm": round(p.at * 1e3, 6), "dofs": list(p.dofs),
+            "feature_ok": bool(c.features.ok[i]), "feature_reason": c.features.reason[i],
+            "flags": result.flags(i),
+            "training": {"rank": t.rank, "condition": float(t.condition),
+                         "unobservable": list(t.unobservable)},
+            "robot_offset_mm_deg": _mm_deg(c.robot_offset[i]),
+            "eq7_mm_deg": _mm_deg(c.eq7[i]),
+            "eq8_mm_deg": _mm_deg(c.eq8[i]),
+            "eq8_wobj_mm_deg": _mm_deg(eq8_wobj[i]),
+            "truth_mm_deg": _mm_deg(truth.trained[i]),
+            "error_mm_deg": _mm_deg(c.eq8[i] - truth.trained[i]),
+        })
+    return {
+        "format": RUN_JSON_FORMAT,
+        "software": f"pathcorr {__version__}",
+        "cell": result.cell.name,
+        "cell_source": result.cell.source,
+        "seed": result.seed,
+        "mode": result.mode,
+        "motion_time_s": result.raw.motion_time,
+        "points": points,
+        "summary": {k: _score_json(s) for k, s in result.scores().items()},
+    }

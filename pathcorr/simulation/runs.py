@@ -1,0 +1,207 @@
+"""Simulated training and measurement runs through the true robot and sensor models.
+
+What a run gives the pipeline (:class:`RawRun`) is what a real cell gives: per correction
+point the profile taken at the trigger and the pose the controller reported there. What
+only the simulator knows is kept apart in :class:`RunTruth`.
+
+The robot model: the controller knows only the nominal kinematics; it solves IK of the
+commanded TCP pose with it and reports the nominal FK of its encoder angles. The TCP
+truly lands at the true kinematics' FK of those angles, plus repeatability noise (an
+isotropic translation with 1-sigma ``repeatability / sqrt(3)`` per axis, so the RMS 3-D
+deviation of repeated visits is the repeatability figure). The trigger latches the
+reported pose at the trigger; the profile is taken ``latency + jitter`` later, where the
+moving robot already is elsewhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from pathcorr.cell import Cell, RobotConfig, build_robot
+from pathcorr.geometry import apply_correction, dof_indices, inverse, rotate_correction
+from pathcorr.robot import Robot
+from pathcorr.sensor.laser import simulate_profile, simulate_profiles
+from pathcorr.simulation.motion import FlyByPath
+from pathcorr.simulation.truth import Truth
+
+
+@dataclass(frozen=True)
+class RawRun:
+    """One measurement run as a cell reports it (no truth inside).
+
+    ``profiles`` (N, n, 2) [y, z] m in the sensor frame; ``T_wobj_tcp`` (N, 4, 4) the
+    reported sensor-TCP poses at the triggers (nominal wobj frame); ``trigger_time`` (N,) s;
+    ``motion_time`` s of the whole program.
+    """
+
+    profiles: np.ndarray
+    T_wobj_tcp: np.ndarray
+    trigger_time: np.ndarray
+    motion_time: float
+
+
+@dataclass(frozen=True)
+class RunTruth:
+    """What a perfect system would correct at each correction point.
+
+    ``full`` (N, 6) is the needed correction in wobj axes; ``trained`` (N, 6) the same in
+    each point's training frame with its untrained DOFs zeroed; ``applications`` maps
+    program names to needed corrections (M, 6) in wobj axes.
+    """
+
+    full: np.ndarray
+    trained: np.ndarray
+    applications: dict[str, np.ndarray]
+
+
+@dataclass
+class Mover:
+    """A robot moving in the cell: nominal model for the controller, true model for the world.
+
+    Keeps the last joint solution as the warm start of the next IK (mutable on purpose:
+    that is the controller's state).
+    """
+
+    config: RobotConfig
+    nominal: Robot
+    true: Robot
+    T_world_wobj: np.ndarray
+    q: np.ndarray
+
+    @classmethod
+    def create(cls, cell: Cell, config: RobotConfig, truth: Truth) -> Mover:
+        """A mover for ``config`` at its home configuration."""
+        return cls(config, build_robot(config), truth.robots[config.name],
+                   cell.workobject.T_world_wobj, config.home.copy())
+
+    def joints_for(self, T_wobj_tcp: np.ndarray) -> np.ndarray:
+        """Nominal IK (nq,) of a TCP pose in the nominal wobj frame, warm-started."""
+        T_base_flange = (
+            inverse(self.config.T_world_base) @ self.T_world_wobj @ T_wobj_tcp
+            @ inverse(self.config.T_flange_tcp)
+        )
+        self.q = self.nominal.ik(T_base_flange, self.q)
+        return self.q
+
+    def reported(self, q: np.ndarray) -> np.ndarray:
+        """The TCP pose (4, 4) in the wobj frame the controller reports for joints ``q``."""
+        return self._to_wobj(self.nominal.fk(q))
+
+    def actual(self, q: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        """The true TCP pose (4, 4) in the nominal wobj frame for joints ``q``.
+
+        With ``rng`` a repeatability deviation is added (``None``: no noise).
+        """
+        T = self._to_wobj(self.true.fk(q))
+        if rng is not None:
+            T[:3, 3] += self.config.accuracy.repeatability / np.sqrt(3.0) * rng.standard_normal(3)
+        return T
+
+    def _to_wobj(self, T_base_flange: np.ndarray) -> np.ndarray:
+        return (
+            inverse(self.T_world_wobj) @ self.config.T_world_base @ T_base_flange
+            @ self.config.T_flange_tcp
+        )
+
+
+def _sensor_feature(cell: Cell, truth: Truth | None, i: int, T_wobj_tcp_true: np.ndarray) -> np.ndarray:
+    """``T_sensor_feature`` (4, 4) at correction point ``i`` for a true sensor-TCP pose.
+
+    ``truth=None`` puts the work object at its nominal pose (training at set-up).
+    """
+    point = cell.measurement.points[i]
+    T_nom = point.T_wobj_feature
+    T_feat = T_nom if truth is None else truth.T_wobj_feature(T_nom, point.feature, point.at)
+    return inverse(T_wobj_tcp_true @ inverse(cell.sensor.T_sensor_tcp)) @ T_feat
+
+
+def _profiles(cell: Cell, T_sensor_feature: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Profiles (N, n, 2) of all correction points, simulated in one batch per feature."""
+    out = np.empty((len(T_sensor_feature), cell.sensor.spec.n_points, 2))
+    names = np.array([p.feature for p in cell.measurement.points])
+    for feature in cell.workobject.features:
+        idx = np.flatnonzero(names == feature.name)
+        if len(idx):
+            out[idx] = simulate_profiles(T_sensor_feature[idx], feature.section, cell.sensor.spec, rng)
+    return out
+
+
+def training_measure(cell: Cell, truth: Truth, i: int, rng: np.random.Generator):
+    """A ``measure(offset) -> profile`` callable for training correction point ``i``.
+
+    The work object stands at its nominal pose; the robot moves to ``x0 + offset``
+    (offset in the point's training frame, rotation about the TCP) and the sensor takes a
+    profile at the true pose (with repeatability noise when the cell has robot errors).
+    """
+    mover = Mover.create(cell, cell.measurement_robot, truth)
+    point = cell.measurement.points[i]
+    x0 = point.T_wobj_tcp
+    mover.joints_for(x0)
+    noise = cell.simulation.robot_errors
+
+    def measure(offset: np.ndarray) -> np.ndarray:
+        q = mover.joints_for(apply_correction(x0, rotate_correction(point.R_wobj_train, offset)))
+        T = _sensor_feature(cell, None, i, mover.actual(q, rng if noise else None))
+        return simulate_profile(T, cell.workobject.feature(cell.measurement.points[i].feature).section,
+                                cell.sensor.spec, rng)
+
+    return measure
+
+
+def simulate_measurement_run(
+    cell: Cell, truth: Truth, rng: np.random.Generator, mode: str = "flyby"
+) -> tuple[RawRun, RunTruth]:
+    """One measurement run of ``cell`` in ``truth``: ``mode`` is ``"flyby"`` or ``"stop"``."""
+    if mode not in ("flyby", "stop"):
+        raise ValueError(f"unknown motion mode {mode!r}; valid choices: flyby, stop")
+    points = cell.measurement.points
+    x0 = np.stack([p.T_wobj_tcp for p in points])
+    zones = np.array([p.zone for p in points]) if mode == "flyby" else np.zeros(len(points))
+    path = FlyByPath(x0, zones, np.array([p.speed for p in points]))
+    trigger = path.trigger_poses()
+    mover = Mover.create(cell, cell.measurement_robot, truth)
+    noise = cell.simulation.robot_errors
+    T_sensor_feature, reported = [], []
+    latency, jitter = cell.sensor.trigger_latency, cell.sensor.trigger_jitter
+    for i, p in enumerate(points):
+        reported.append(mover.reported(mover.joints_for(trigger[i])))
+        dt = 0.0 if mode == "stop" else latency + jitter * rng.standard_normal()
+        q_capture = mover.joints_for(path.pose_near(i, p.speed * dt)) if dt else mover.q
+        true_tcp = mover.actual(q_capture, rng if noise else None)
+        T_sensor_feature.append(_sensor_feature(cell, truth, i, true_tcp))
+    times = path.trigger_times() if mode == "flyby" else path.stop_and_go_times()
+    motion = path.flyby_time() if mode == "flyby" else path.stop_and_go_time()
+    profiles = _profiles(cell, np.stack(T_sensor_feature), rng)
+    raw = RawRun(profiles, np.stack(reported), times, motion)
+    return raw, run_truth(cell, truth)
+
+
+def run_truth(cell: Cell, truth: Truth) -> RunTruth:
+    """The needed corrections at the correction points and at every application point."""
+    full = np.stack([
+        truth.needed_correction(p.T_wobj_tcp, p.T_wobj_feature, p.feature, p.at)
+        for p in cell.measurement.points
+    ])
+    trained = np.zeros_like(full)
+    for i, p in enumerate(cell.measurement.points):
+        idx = dof_indices(p.dofs)
+        trained[i, idx] = rotate_correction(p.R_wobj_train.T, full[i])[idx]
+    apps = {
+        prog.name: np.stack([
+            truth.needed_correction(p.T_wobj_tcp, p.T_wobj_feature, p.feature, p.at)
+            for p in prog.points
+        ])
+        for prog in cell.applications
+    }
+    return RunTruth(full, trained, apps)
+
+
+def without_noise(cell: Cell) -> Cell:
+    """The same cell with every noise source and tolerance set to zero (for tests/studies)."""
+    spec = replace(cell.sensor.spec, noise_sigma=0.0, dropout_fraction=0.0, outlier_fraction=0.0)
+    sensor = replace(cell.sensor, spec=spec, trigger_jitter=0.0, trigger_latency=0.0)
+    wobj = replace(cell.workobject, placement_sigma=np.zeros(6), production_sigma=np.zeros(6))
+    sim = replace(cell.simulation, robot_errors=False, placement=None, deviations=None)
+    return replace(cell, sensor=sensor, workobject=wobj, simulation=sim)
