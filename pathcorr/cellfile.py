@@ -127,13 +127,17 @@ def _robot(name: str, t: Table, base_dir: Path) -> RobotConfig:
     )
     lim.done()
     kin = _kinematics(t.table("kinematics"), base_dir)
+    home = t.vector("home_deg", 6)
+    if isinstance(kin, OpwParameters) and np.any((home < kin.lower) | (home > kin.upper)):
+        got = np.degrees(home).round(3).tolist()
+        raise t.error("home_deg", "joint values within lower_deg..upper_deg", got)
     robot = RobotConfig(
         name=name,
         role=t.text("role", choices=ROLES),
         kinematics=kin,
         T_world_base=_pose(t.table("base", default={})),
         T_flange_tcp=_pose(t.table("tool", default={})),
-        home=t.vector("home_deg", 6),
+        home=home,
         accuracy=accuracy,
         limits=limits,
         process_tolerance=t.number("process_tolerance_mm", positive=True),
@@ -146,19 +150,21 @@ def _robot(name: str, t: Table, base_dir: Path) -> RobotConfig:
 
 
 def _sensor(t: Table, robots: tuple[RobotConfig, ...]) -> SensorConfig:
-    robot = t.text("robot", choices=[r.name for r in robots])
+    robot = t.text("robot", choices=[r.name for r in robots if r.role == "measure"])
+    standoff_min = t.number("standoff_min_mm", positive=True)
+    standoff_max = t.number("standoff_max_mm", positive=True)
+    if standoff_max <= standoff_min:
+        raise t.error("standoff_max_mm", "a value above standoff_min_mm", standoff_max * 1e3)
     spec = SensorSpec(
         fov_width=t.number("fov_width_mm", positive=True),
-        standoff_min=t.number("standoff_min_mm", positive=True),
-        standoff_max=t.number("standoff_max_mm", positive=True),
+        standoff_min=standoff_min,
+        standoff_max=standoff_max,
         n_points=t.integer("points_per_profile", minimum=16),
         noise_sigma=t.number("noise_mm", minimum=0.0),
         dropout_fraction=t.number("dropout_fraction", default=0.0, minimum=0.0, maximum=0.9),
         outlier_fraction=t.number("outlier_fraction", default=0.0, minimum=0.0, maximum=0.5),
         camera_baseline=t.number("camera_baseline_mm", default=0.0),
     )
-    if spec.standoff_max <= spec.standoff_min:
-        raise t.error("standoff_max_mm", "a value above standoff_min_mm", spec.standoff_max * 1e3)
     sensor = SensorConfig(
         robot=robot,
         T_flange_sensor=_pose(t.table("mount")),
@@ -353,10 +359,13 @@ def _simulation(t: Table, meas: MeasurementProgram) -> SimulationConfig:
 
 
 def _interface(t: Table) -> InterfaceConfig:
+    transport = t.text("transport", default="tcp", choices=("tcp", "serial"))
+    if transport == "serial" and not t.raw("serial_device", default=""):
+        raise t.error("serial_device", "a device path (e.g. /dev/ttyUSB0) for transport = \"serial\"")
     out = InterfaceConfig(
-        transport=t.text("transport", default="tcp", choices=("tcp", "serial")),
+        transport=transport,
         host=t.text("host", default="127.0.0.1"),
-        port=t.integer("port", default=47110, minimum=0),
+        port=t.integer("port", default=47110, minimum=0, maximum=65535),
         serial_device=t.text("serial_device", default=""),
         baudrate=t.integer("baudrate", default=115200, minimum=300),
         max_packet_bytes=t.integer("max_packet_bytes", default=65536, minimum=64),
@@ -392,6 +401,11 @@ def parse_cell(data: dict, file: str, base_dir: Path | None = None) -> Cell:
     wobj = _workobject(top.table("workobject"))
     programs = top.table("programs")
     meas = _measurement(programs.table("measure"), wobj, robots)
+    if meas.robot != sensor.robot:
+        raise CellError(
+            f"{programs.where('measure.robot')}: expected the robot carrying the sensor "
+            f"({sensor.robot!r}), got {meas.robot!r}"
+        )
     parts = {"robots": robots, "wobj": wobj, "meas": meas}
     apps = tuple(_application(n, pt, parts) for n, pt in programs.children() if n != "measure")
     programs.done()

@@ -57,7 +57,7 @@ def log_so3(R: np.ndarray) -> np.ndarray:
         return 0.5 * vee * (1.0 + theta**2 / 6.0)
     if np.pi - theta < 1e-4:
         # Near pi: take the axis from the symmetric part, sign from the skew part.
-        B = 0.5 * (R + np.eye(3))
+        B = 0.5 * (0.5 * (R + R.T) + np.eye(3))
         axis = np.sqrt(np.clip(np.diag(B), 0.0, None))
         k = int(np.argmax(axis))
         axis = B[k] / max(axis[k], _EPS)

@@ -83,13 +83,17 @@ class Table:
             raise self.error(key, f"a number <= {maximum:g}", value)
         return float(value) * unit_scale(key)
 
-    def integer(self, key: str, default: Any = _REQUIRED, minimum: int | None = None) -> int:
-        """An integer, optionally bounded below."""
+    def integer(
+        self, key: str, default: Any = _REQUIRED, minimum: int | None = None, maximum: int | None = None
+    ) -> int:
+        """An integer, optionally bounded."""
         value = self.raw(key, default)
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(key, "an integer", value)
         if minimum is not None and value < minimum:
             raise self.error(key, f"an integer >= {minimum}", value)
+        if maximum is not None and value > maximum:
+            raise self.error(key, f"an integer <= {maximum}", value)
         return value
 
     def text(self, key: str, default: Any = _REQUIRED, choices: Sequence[str] | None = None) -> str:
