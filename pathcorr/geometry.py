@@ -28,44 +28,46 @@ _EPS = 1e-12
 
 
 def skew(w: np.ndarray) -> np.ndarray:
-    """Return the 3x3 cross-product matrix of a 3-vector (``skew(a) @ b == cross(a, b)``)."""
-    x, y, z = np.asarray(w, dtype=float)
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    """Cross-product matrices (..., 3, 3) of vectors (..., 3): ``skew(a) @ b == cross(a, b)``."""
+    w = np.asarray(w, dtype=float)
+    x, y, z = w[..., 0], w[..., 1], w[..., 2]
+    o = np.zeros_like(x)
+    return np.stack([np.stack([o, -z, y], -1), np.stack([z, o, -x], -1), np.stack([-y, x, o], -1)], -2)
 
 
 def exp_so3(w: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3, 3) of a rotation vector ``w`` (3,) in rad (Rodrigues)."""
+    """Rotation matrices (..., 3, 3) of rotation vectors ``w`` (..., 3) in rad (Rodrigues)."""
     w = np.asarray(w, dtype=float)
-    theta = float(np.linalg.norm(w))
+    theta = np.linalg.norm(w, axis=-1)[..., None, None]
     K = skew(w)
-    if theta < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return (
-        np.eye(3)
-        + (np.sin(theta) / theta) * K
-        + ((1.0 - np.cos(theta)) / theta**2) * K @ K
-    )
+    small = theta < 1e-8
+    t = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0, np.sin(t) / t)
+    b = np.where(small, 0.5, (1.0 - np.cos(t)) / t**2)
+    return np.eye(3) + a * K + b * (K @ K)
 
 
 def log_so3(R: np.ndarray) -> np.ndarray:
-    """Rotation vector (3,) in rad of a rotation matrix (3, 3); angle in [0, pi]."""
+    """Rotation vectors (..., 3) in rad of rotation matrices (..., 3, 3); angle in [0, pi]."""
     R = np.asarray(R, dtype=float)
-    cos_t = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    theta = float(np.arccos(cos_t))
-    vee = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if theta < 1e-6:
-        return 0.5 * vee * (1.0 + theta**2 / 6.0)
-    if np.pi - theta < 1e-4:
-        # Near pi: take the axis from the symmetric part, sign from the skew part.
-        B = 0.5 * (0.5 * (R + R.T) + np.eye(3))
-        axis = np.sqrt(np.clip(np.diag(B), 0.0, None))
-        k = int(np.argmax(axis))
-        axis = B[k] / max(axis[k], _EPS)
-        axis /= np.linalg.norm(axis)
-        if vee @ axis < 0.0:
-            axis = -axis
-        return theta * axis
-    return theta / (2.0 * np.sin(theta)) * vee
+    cos_t = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    theta = np.arccos(cos_t)[..., None]
+    vee = np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
+    )
+    small = theta < 1e-6
+    near_pi = np.pi - theta < 1e-4
+    sin_t = np.where(small | near_pi, 1.0, np.sin(theta))
+    out = np.where(small, 0.5 * vee * (1.0 + theta**2 / 6.0), theta / (2.0 * sin_t) * vee)
+    if np.any(near_pi):
+        # Near pi: the axis from the symmetric part (its largest column), the sign from vee.
+        B = 0.5 * (0.5 * (R + np.swapaxes(R, -1, -2)) + np.eye(3))
+        k = np.argmax(np.diagonal(B, axis1=-2, axis2=-1), axis=-1)
+        axis = np.take_along_axis(B, k[..., None, None], axis=-2)[..., 0, :]
+        axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+        axis = np.where(np.sum(vee * axis, axis=-1, keepdims=True) < 0.0, -axis, axis)
+        out = np.where(near_pi, theta * axis, out)
+    return out
 
 
 def _left_jacobian_so3(w: np.ndarray) -> np.ndarray:
@@ -91,11 +93,12 @@ def make_pose(R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.nd
 
 
 def inverse(T_a_b: np.ndarray) -> np.ndarray:
-    """Return ``T_b_a``, the inverse of a rigid pose (4, 4)."""
-    R = T_a_b[:3, :3]
-    T = np.eye(4)
-    T[:3, :3] = R.T
-    T[:3, 3] = -R.T @ T_a_b[:3, 3]
+    """Return ``T_b_a``, the inverse of rigid pose(s) (..., 4, 4)."""
+    Rt = np.swapaxes(T_a_b[..., :3, :3], -1, -2)
+    T = np.zeros(T_a_b.shape)
+    T[..., :3, :3] = Rt
+    T[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, T_a_b[..., :3, 3])
+    T[..., 3, 3] = 1.0
     return T
 
 
@@ -114,28 +117,32 @@ def log6(T: np.ndarray) -> np.ndarray:
 
 
 def correction_pose(dx: np.ndarray) -> np.ndarray:
-    """Pose (4, 4) of a correction ``[x, y, z, rx, ry, rz]`` (m, rad): ``[exp(r), t]``."""
+    """Pose(s) (..., 4, 4) of correction(s) ``[x, y, z, rx, ry, rz]`` (..., 6): ``[exp(r), t]``."""
     dx = np.asarray(dx, dtype=float)
-    return make_pose(exp_so3(dx[3:]), dx[:3])
+    T = np.zeros(dx.shape[:-1] + (4, 4))
+    T[..., :3, :3] = exp_so3(dx[..., 3:])
+    T[..., :3, 3] = dx[..., :3]
+    T[..., 3, 3] = 1.0
+    return T
 
 
 def apply_correction(T_f_tcp: np.ndarray, dx_f: np.ndarray) -> np.ndarray:
-    """Apply a correction expressed in frame ``f`` to a TCP pose ``T_f_tcp`` (4, 4).
+    """Apply correction(s) (..., 6) expressed in frame ``f`` to TCP pose(s) ``T_f_tcp`` (..., 4, 4).
 
     The translation ``dx_f[:3]`` (m) moves the TCP along the axes of ``f``; the rotation
     vector ``dx_f[3:]`` (rad, axes of ``f``) turns the TCP about its own origin.
     """
     dx_f = np.asarray(dx_f, dtype=float)
-    T = T_f_tcp.copy()
-    T[:3, :3] = exp_so3(dx_f[3:]) @ T_f_tcp[:3, :3]
-    T[:3, 3] = T_f_tcp[:3, 3] + dx_f[:3]
+    T = np.array(T_f_tcp, dtype=float, copy=True)
+    T[..., :3, :3] = exp_so3(dx_f[..., 3:]) @ T[..., :3, :3]
+    T[..., :3, 3] += dx_f[..., :3]
     return T
 
 
 def correction_between(T_f_nominal: np.ndarray, T_f_actual: np.ndarray) -> np.ndarray:
-    """The correction (6,) in frame ``f`` that :func:`apply_correction` maps nominal to actual."""
-    dR = T_f_actual[:3, :3] @ T_f_nominal[:3, :3].T
-    return np.concatenate([T_f_actual[:3, 3] - T_f_nominal[:3, 3], log_so3(dR)])
+    """The correction(s) (..., 6) in frame ``f`` that :func:`apply_correction` maps nominal to actual."""
+    dR = T_f_actual[..., :3, :3] @ np.swapaxes(T_f_nominal[..., :3, :3], -1, -2)
+    return np.concatenate([T_f_actual[..., :3, 3] - T_f_nominal[..., :3, 3], log_so3(dR)], axis=-1)
 
 
 def rotate_correction(R_g_f: np.ndarray, dx_f: np.ndarray) -> np.ndarray:

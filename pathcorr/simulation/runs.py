@@ -106,15 +106,9 @@ class Mover:
         )
 
 
-def _sensor_feature(cell: Cell, truth: Truth | None, i: int, T_wobj_tcp_true: np.ndarray) -> np.ndarray:
-    """``T_sensor_feature`` (4, 4) at correction point ``i`` for a true sensor-TCP pose.
-
-    ``truth=None`` puts the work object at its nominal pose (training at set-up).
-    """
-    point = cell.measurement.points[i]
-    T_nom = point.T_wobj_feature
-    T_feat = T_nom if truth is None else truth.T_wobj_feature(T_nom, point.feature, point.at)
-    return inverse(T_wobj_tcp_true @ inverse(cell.sensor.T_sensor_tcp)) @ T_feat
+def _sensor_feature(cell: Cell, T_wobj_feature: np.ndarray, T_wobj_tcp_true: np.ndarray) -> np.ndarray:
+    """``T_sensor_feature`` (..., 4, 4) from feature frames and true sensor-TCP poses (wobj)."""
+    return inverse(T_wobj_tcp_true @ inverse(cell.sensor.T_sensor_tcp)) @ T_wobj_feature
 
 
 def _profiles(cell: Cell, T_sensor_feature: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -137,64 +131,103 @@ def training_measure(cell: Cell, truth: Truth, i: int, rng: np.random.Generator)
     """
     mover = Mover.create(cell, cell.measurement_robot, truth)
     point = cell.measurement.points[i]
-    x0 = point.T_wobj_tcp
-    mover.joints_for(x0)
+    section = cell.workobject.feature(point.feature).section
+    mover.joints_for(point.T_wobj_tcp)
     noise = cell.simulation.robot_errors
 
     def measure(offset: np.ndarray) -> np.ndarray:
-        q = mover.joints_for(apply_correction(x0, rotate_correction(point.R_wobj_train, offset)))
-        T = _sensor_feature(cell, None, i, mover.actual(q, rng if noise else None))
-        return simulate_profile(T, cell.workobject.feature(cell.measurement.points[i].feature).section,
+        T_cmd = apply_correction(point.T_wobj_tcp, rotate_correction(point.R_wobj_train, offset))
+        true_tcp = mover.actual(mover.joints_for(T_cmd), rng if noise else None)
+        return simulate_profile(_sensor_feature(cell, point.T_wobj_feature, true_tcp), section,
                                 cell.sensor.spec, rng)
 
     return measure
 
 
-def simulate_measurement_run(
-    cell: Cell, truth: Truth, rng: np.random.Generator, mode: str = "flyby"
-) -> tuple[RawRun, RunTruth]:
-    """One measurement run of ``cell`` in ``truth``: ``mode`` is ``"flyby"`` or ``"stop"``."""
-    if mode not in ("flyby", "stop"):
-        raise ValueError(f"unknown motion mode {mode!r}; valid choices: flyby, stop")
+MOTION_MODES = ("flyby", "stop")
+_DS = 1e-4  # m, path step for the joint rate along the path at a trigger
+
+
+@dataclass(frozen=True)
+class MeasurementPlan:
+    """What the controller does in every measurement run of a program (truth-independent).
+
+    ``q`` (N, nq) joints at the triggers (nominal IK of the path), ``reported`` (N, 4, 4)
+    the TCP poses it reports there, ``dq_ds`` (N, nq) the joint rate per metre of path at
+    each trigger (to place the capture ``speed * dt`` later), ``trigger_time`` (N,) s and
+    ``motion_time`` s.
+    """
+
+    mode: str
+    q: np.ndarray
+    reported: np.ndarray
+    dq_ds: np.ndarray
+    speed: np.ndarray
+    trigger_time: np.ndarray
+    motion_time: float
+
+
+def plan_measurement(cell: Cell, mode: str = "flyby") -> MeasurementPlan:
+    """Plan the measurement program's motion once: ``mode`` is ``"flyby"`` or ``"stop"``."""
+    if mode not in MOTION_MODES:
+        raise ValueError(f"unknown motion mode {mode!r}; valid choices: {', '.join(MOTION_MODES)}")
     points = cell.measurement.points
     x0 = np.stack([p.T_wobj_tcp for p in points])
+    speed = np.array([p.speed for p in points])
     zones = np.array([p.zone for p in points]) if mode == "flyby" else np.zeros(len(points))
-    path = FlyByPath(x0, zones, np.array([p.speed for p in points]))
-    trigger = path.trigger_poses()
+    path = FlyByPath(x0, zones, speed)
+    config = cell.measurement_robot
+    nominal = build_robot(config)
+    mover = Mover(config, nominal, nominal, cell.workobject.T_world_wobj, config.home.copy())
+    q, dq = [], []
+    for i in range(len(points)):
+        q.append(mover.joints_for(path.pose_near(i, 0.0)).copy())
+        ahead = mover.joints_for(path.pose_near(i, _DS))
+        behind = mover.joints_for(path.pose_near(i, -_DS))
+        dq.append((ahead - behind) / (2 * _DS))
+        mover.q = q[-1]
+    q = np.array(q)
+    reported = np.stack([mover.reported(qi) for qi in q])
+    if mode == "flyby":
+        times, total = path.trigger_times(), path.flyby_time()
+        return MeasurementPlan(mode, q, reported, np.array(dq), speed, times, total)
+    return MeasurementPlan(mode, q, reported, np.zeros_like(q), speed, path.stop_and_go_times(),
+                           path.stop_and_go_time())
+
+
+def simulate_measurement_run(
+    cell: Cell, truth: Truth, rng: np.random.Generator, mode: str = "flyby",
+    plan: MeasurementPlan | None = None,
+) -> tuple[RawRun, RunTruth]:
+    """One measurement run of ``cell`` in ``truth`` (``plan`` from :func:`plan_measurement`).
+
+    The trigger latches the reported pose; the profile is taken ``latency + jitter`` later,
+    ``speed * dt`` further along the path (in stop-and-go mode the robot stands still).
+    """
+    plan = plan_measurement(cell, mode) if plan is None else plan
+    n = len(plan.q)
     mover = Mover.create(cell, cell.measurement_robot, truth)
+    dt = cell.sensor.trigger_latency + cell.sensor.trigger_jitter * rng.standard_normal(n)
+    q_capture = plan.q + plan.dq_ds * (plan.speed * dt)[:, None]
     noise = cell.simulation.robot_errors
-    T_sensor_feature, reported = [], []
-    latency, jitter = cell.sensor.trigger_latency, cell.sensor.trigger_jitter
-    for i, p in enumerate(points):
-        reported.append(mover.reported(mover.joints_for(trigger[i])))
-        dt = 0.0 if mode == "stop" else latency + jitter * rng.standard_normal()
-        q_capture = mover.joints_for(path.pose_near(i, p.speed * dt)) if dt else mover.q
-        true_tcp = mover.actual(q_capture, rng if noise else None)
-        T_sensor_feature.append(_sensor_feature(cell, truth, i, true_tcp))
-    times = path.trigger_times() if mode == "flyby" else path.stop_and_go_times()
-    motion = path.flyby_time() if mode == "flyby" else path.stop_and_go_time()
-    profiles = _profiles(cell, np.stack(T_sensor_feature), rng)
-    raw = RawRun(profiles, np.stack(reported), times, motion)
+    true_tcp = np.stack([mover.actual(q, rng if noise else None) for q in q_capture])
+    points = cell.measurement.points
+    T_nom = np.stack([p.T_wobj_feature for p in points])
+    dev = np.stack([truth.deviation(p.feature, p.at) for p in points])
+    profiles = _profiles(cell, _sensor_feature(cell, truth.T_wobj_feature(T_nom, dev), true_tcp), rng)
+    raw = RawRun(profiles, plan.reported.copy(), plan.trigger_time.copy(), plan.motion_time)
     return raw, run_truth(cell, truth)
 
 
 def run_truth(cell: Cell, truth: Truth) -> RunTruth:
     """The needed corrections at the correction points and at every application point."""
-    full = np.stack([
-        truth.needed_correction(p.T_wobj_tcp, p.T_wobj_feature, p.feature, p.at)
-        for p in cell.measurement.points
-    ])
+    points = cell.measurement.points
+    full = truth.needed_corrections(points)
     trained = np.zeros_like(full)
-    for i, p in enumerate(cell.measurement.points):
+    for i, p in enumerate(points):
         idx = dof_indices(p.dofs)
         trained[i, idx] = rotate_correction(p.R_wobj_train.T, full[i])[idx]
-    apps = {
-        prog.name: np.stack([
-            truth.needed_correction(p.T_wobj_tcp, p.T_wobj_feature, p.feature, p.at)
-            for p in prog.points
-        ])
-        for prog in cell.applications
-    }
+    apps = {prog.name: truth.needed_corrections(prog.points) for prog in cell.applications}
     return RunTruth(full, trained, apps)
 
 

@@ -15,11 +15,12 @@ This module is the only place that knows the truth; the correction pipeline neve
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from pathcorr.cell import Cell, build_robot
+from pathcorr.cell import Cell, CorrectionPoint, PathPoint, build_robot
 from pathcorr.geometry import apply_correction, correction_between, correction_pose, inverse
 from pathcorr.robot import Robot
 
@@ -51,22 +52,25 @@ class Truth:
             raise KeyError(f"position {at} of feature {feature!r} was not sampled")
         return self.deviations[feature][i]
 
-    def T_wobj_feature(self, T_wobj_feature_nominal: np.ndarray, feature: str, at: float) -> np.ndarray:
-        """The true feature frame at ``at`` in the NOMINAL work-object frame (4, 4)."""
-        local = apply_correction(T_wobj_feature_nominal, self.deviation(feature, at))
-        return self.T_wobjnom_wobj @ local
+    def T_wobj_feature(self, T_wobj_feature_nominal: np.ndarray, deviation: np.ndarray) -> np.ndarray:
+        """True feature frame(s) (..., 4, 4) in the NOMINAL work-object frame.
 
-    def needed_correction(
-        self, T_wobj_tcp: np.ndarray, T_wobj_feature_nominal: np.ndarray, feature: str, at: float
-    ) -> np.ndarray:
-        """The correction (6,) in wobj axes that keeps a TCP's nominal relation to the feature.
-
-        This is what a perfect system would apply to a program point with nominal pose
-        ``T_wobj_tcp`` that belongs to ``feature`` at ``at``.
+        ``T_wobj_feature_nominal`` (..., 4, 4) are the nominal frames and ``deviation``
+        (..., 6) the local deviations there (:meth:`deviation`).
         """
-        T_true = self.T_wobj_feature(T_wobj_feature_nominal, feature, at)
-        T_tcp_needed = T_true @ inverse(T_wobj_feature_nominal) @ T_wobj_tcp
-        return correction_between(T_wobj_tcp, T_tcp_needed)
+        return self.T_wobjnom_wobj @ apply_correction(T_wobj_feature_nominal, deviation)
+
+    def needed_corrections(self, points: Sequence[CorrectionPoint | PathPoint]) -> np.ndarray:
+        """Corrections (M, 6), wobj axes, keeping each point's nominal relation to its feature.
+
+        This is what a perfect system would apply to program points (correction points or
+        application path points) that belong to a feature at a position along it.
+        """
+        T_tcp = np.stack([p.T_wobj_tcp for p in points])
+        T_nom = np.stack([p.T_wobj_feature for p in points])
+        dev = np.stack([self.deviation(p.feature, p.at) for p in points])
+        T_needed = self.T_wobj_feature(T_nom, dev) @ inverse(T_nom) @ T_tcp
+        return correction_between(T_tcp, T_needed)
 
 
 def ou_samples(
