@@ -12,11 +12,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from pathcorr.cell import Cell
-from pathcorr.correction import CorrectionModel
-from pathcorr.pipeline import PointCorrections, correct_run, train_cell
-from pathcorr.simulation.runs import RawRun, RunTruth, simulate_measurement_run, training_measure
-from pathcorr.simulation.truth import Truth, draw_truth
-from pathcorr.training import PointTraining
+from pathcorr.geometry import dof_indices
+from pathcorr.pipeline import RunResult
+from pathcorr.simulation.runs import RawRun, RunTruth, run_truth
+from pathcorr.simulation.sensor_source import SimulatedSensor
+from pathcorr.station import Station
+from pathcorr.training import PointTraining, training_offsets
 
 NONLINEAR_POSITION = 1e-4
 """Linearity residual (m) of a position feature above which a training is flagged nonlinear."""
@@ -57,11 +58,39 @@ class JobResult:
     mode: str
     trainings: tuple[PointTraining, ...]
     raw: RawRun
-    corrections: PointCorrections
+    run: RunResult
     truth: RunTruth
 
+    @property
+    def corrections(self):
+        """The per-point corrections (paper eq. 7/8) of the run."""
+        return self.run.corrections
+
+    @property
+    def dof_mask(self) -> np.ndarray:
+        """Trained DOFs (N, 6) of the correction points."""
+        mask = np.zeros((len(self.trainings), 6), dtype=bool)
+        for i, p in enumerate(self.cell.measurement.points):
+            mask[i, dof_indices(p.dofs)] = True
+        return mask
+
+    @property
+    def joint(self) -> np.ndarray:
+        """The joint estimate at the correction points (N, 6): training frames, trained DOFs."""
+        R = self.corrections.R_wobj_train
+        c = self.run.estimate.corrections.reshape(-1, 2, 3)
+        return np.where(self.dof_mask, np.einsum("nji,nkj->nki", R, c).reshape(-1, 6), 0.0)
+
+    @property
+    def joint_variance(self) -> np.ndarray:
+        """Predicted variance (N,) of the joint estimate summed over the trained translations."""
+        R = self.corrections.R_wobj_train
+        C = self.run.estimate.cov[:, :3, :3]
+        C_train = np.einsum("nji,njk,nkl->nil", R, C, R)
+        return np.sum(np.where(self.dof_mask[:, :3], np.diagonal(C_train, axis1=1, axis2=2), 0.0), axis=1)
+
     def flags(self, i: int) -> list[str]:
-        """Flags of correction point ``i``: no feature, ill-posed, nonlinear."""
+        """Flags of correction point ``i``: no feature, ill-posed, nonlinear, outlier."""
         out = []
         if not self.corrections.features.ok[i]:
             out.append(f"no feature ({self.corrections.features.reason[i]})")
@@ -71,31 +100,45 @@ class JobResult:
         lin = t.linearity_residual
         if np.any(lin[:2] > NONLINEAR_POSITION) or (len(lin) > 2 and lin[2] > NONLINEAR_ANGLE):
             out.append("nonlinear")
+        if self.run.estimate.outlier[i]:
+            out.append("outlier")
         return out
 
     def scores(self) -> dict[str, Score]:
-        """Scores of no correction, paper eq. 7 and eq. 8 against the truth (trained DOFs)."""
+        """Scores of no correction, paper eq. 7, eq. 8 and the joint estimate (trained DOFs)."""
         c = self.corrections
         return {
             "none": score(-self.truth.trained),
             "eq7": score(c.eq7 - self.truth.trained),
             "eq8": score(c.eq8 - self.truth.trained),
+            "joint": score(self.joint - self.truth.trained),
         }
 
-
-def train_simulated(cell: Cell, truth: Truth, rng: np.random.Generator) -> tuple[PointTraining, ...]:
-    """Training run of every correction point on the simulator (work object at nominal)."""
-    sources = [training_measure(cell, truth, i, rng) for i in range(len(cell.measurement.points))]
-    return train_cell(cell, sources)
+    @property
+    def joint_predicted_rms(self) -> float:
+        """Predicted RMS translation error (m) of the joint estimate over the points."""
+        return float(np.sqrt(np.mean(self.joint_variance)))
 
 
 def run_job(cell: Cell, seed: int | None = None, mode: str = "flyby") -> JobResult:
-    """Train the cell, perform one measurement run, correct it; seeded (cell seed by default)."""
+    """Train the cell, perform one measurement run, correct it; seeded (cell seed by default).
+
+    The simulated robot drives the same :class:`pathcorr.station.Station` the robot
+    interface serves: training every point with the elemental moves, then one run.
+    """
     seed = cell.simulation.seed if seed is None else seed
-    rng = np.random.default_rng(seed)
-    truth = draw_truth(cell, rng)
-    trainings = train_simulated(cell, truth, rng)
-    raw, run_truth = simulate_measurement_run(cell, truth, rng, mode=mode)
-    model = CorrectionModel.from_trainings(trainings)
-    corrections = correct_run(cell, model, raw.profiles, raw.T_wobj_tcp)
-    return JobResult(cell, seed, mode, trainings, raw, corrections, run_truth)
+    sensor = SimulatedSensor(cell, seed, mode=mode)
+    station = Station(cell, sensor)
+    for i, p in enumerate(cell.measurement.points):
+        station.train_begin(i)
+        for offset in training_offsets(p.dofs, dict(zip(p.dofs, p.steps, strict=True))):
+            station.measure_at(offset)
+        station.train_end()
+    station.run_begin("simulated")
+    for i, T in enumerate(sensor.plan.reported):
+        station.measure_point(i, T, trigger=i + 1)
+    result = station.run_end()
+    plan = sensor.plan
+    raw = RawRun(result.profiles, result.T_wobj_tcp_reported, plan.trigger_time, plan.motion_time)
+    trainings = tuple(t for t in station.trainings if t is not None)
+    return JobResult(cell, seed, mode, trainings, raw, result, run_truth(cell, sensor.truth))

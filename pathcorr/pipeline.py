@@ -7,20 +7,17 @@ model, never the truth.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from estimation import Estimate, EstimationProblem, EstimationSettings, estimate
 from pathcorr.cell import Cell
 from pathcorr.correction import CorrectionModel, apply
 from pathcorr.errors import TrainingError
-from pathcorr.features import extract, extract_batch
-from pathcorr.geometry import correction_between, rotate_correction
-from pathcorr.training import PointTraining, train_point
-
-ProfileSource = Callable[[np.ndarray], np.ndarray]
-"""``measure(offset (6,)) -> profile (n, 2)`` at one correction point."""
+from pathcorr.features import extract_batch
+from pathcorr.geometry import correction_between, dof_indices, rotate_correction
 
 
 @dataclass(frozen=True)
@@ -80,29 +77,6 @@ def extract_features(cell: Cell, profiles: np.ndarray) -> Features:
     return Features(values, ok, tuple(reason), rms)
 
 
-def train_cell(cell: Cell, sources: Sequence[ProfileSource]) -> tuple[PointTraining, ...]:
-    """Train every correction point (paper sec. 3) from its profile source.
-
-    ``sources[i](offset)`` returns the profile with the robot displaced by ``offset`` from
-    point ``i``'s nominal pose. A point whose feature is lost during training raises
-    :class:`TrainingError` naming it.
-    """
-    out = []
-    for i, (point, source) in enumerate(zip(cell.measurement.points, sources, strict=True)):
-        kind, _ = _section_kind(cell, i)
-
-        def measure(offset: np.ndarray, source: ProfileSource = source, kind: str = kind) -> np.ndarray:
-            f = extract(source(offset), kind)
-            return f.values if f.ok else np.full(3, np.nan)
-
-        steps = dict(zip(point.dofs, point.steps, strict=True))
-        try:
-            out.append(train_point(measure, point.dofs, steps))
-        except TrainingError as exc:
-            raise TrainingError(f"correction point {point.name}: {exc}") from exc
-    return tuple(out)
-
-
 def correct_run(cell: Cell, model: CorrectionModel, profiles: np.ndarray,
                 T_wobj_tcp_reported: np.ndarray) -> PointCorrections:
     """Corrections of one run from its profiles (N, n, 2) and reported TCP poses (N, 4, 4)."""
@@ -115,3 +89,77 @@ def correct_run(cell: Cell, model: CorrectionModel, profiles: np.ndarray,
     ])
     s = features.values
     return PointCorrections(features, offsets, apply(model, s), apply(model, s, offsets), R)
+
+
+PRIOR_FLOOR = 1e-6
+"""Smallest prior 1-sigma (m or rad) handed to the estimation: a zero tolerance means 'known'."""
+
+
+def estimation_problem(cell: Cell, corrections: PointCorrections, cov: np.ndarray) -> EstimationProblem:
+    """The joint estimation's input from one run's per-point corrections (training frames).
+
+    ``cov`` (N, 6, 6) is their noise (:func:`pathcorr.noise.correction_covariances`);
+    points whose feature was not found have no measurement.
+    """
+    points = cell.measurement.points
+    wobj = cell.workobject
+    dx = corrections.eq8
+    valid = np.all(np.isfinite(dx), axis=1)
+    mask = np.zeros((len(points), 6), dtype=bool)
+    for i, p in enumerate(points):
+        mask[i, dof_indices(p.dofs)] = True
+    return EstimationProblem(
+        p_wobj=np.array([p.T_wobj_feature[:3, 3] for p in points]),
+        feature=np.array([wobj.feature_index(p.feature) for p in points]),
+        arclength=np.array([p.at for p in points]),
+        dof_mask=mask,
+        dx=np.where(valid[:, None], dx, 0.0),
+        valid=valid,
+        cov=cov,
+        R_wobj_train=corrections.R_wobj_train,
+        placement_sigma=np.maximum(wobj.placement_sigma, PRIOR_FLOOR),
+        deviation_sigma=np.maximum(wobj.production_sigma, PRIOR_FLOOR),
+        correlation_length=wobj.correlation_length,
+    )
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Everything the pipeline made of one measurement run.
+
+    ``profiles`` (N, n, 2) and ``T_wobj_tcp_reported`` (N, 4, 4) are its input; the per-point
+    ``corrections`` (paper eq. 7/8), the joint ``estimate`` and, per application program,
+    the correction ``tables`` sent to the robots are its output.
+    """
+
+    run_id: int
+    workobject: str
+    profiles: np.ndarray
+    T_wobj_tcp_reported: np.ndarray
+    corrections: PointCorrections
+    estimate: Estimate
+    tables: dict
+
+
+def process_run(
+    cell: Cell,
+    model: CorrectionModel,
+    cov: np.ndarray,
+    profiles: np.ndarray,
+    T_wobj_tcp_reported: np.ndarray,
+    run_id: int,
+    workobject: str,
+    settings: EstimationSettings | None = None,
+    distribute: Callable[[Estimate], dict] | None = None,
+) -> RunResult:
+    """The whole pipeline on one run: features, eq. 8, joint estimate, per-robot tables.
+
+    ``model`` and ``cov`` (N, 6, 6; :func:`pathcorr.noise.correction_covariances`) come from
+    the trainings; ``distribute`` turns the estimate into the per-program tables (the
+    planner; none without application programs).
+    """
+    corrections = correct_run(cell, model, profiles, T_wobj_tcp_reported)
+    est = estimate(estimation_problem(cell, corrections, cov),
+                   settings or EstimationSettings())
+    tables = distribute(est) if distribute is not None else {}
+    return RunResult(run_id, workobject, profiles, T_wobj_tcp_reported, corrections, est, tables)

@@ -24,15 +24,18 @@ def _trained(values: np.ndarray, dofs: tuple[str, ...]) -> str:
 def point_table(result: JobResult) -> str:
     """One row per correction point: eq. 8 correction, truth, error and flags."""
     c, truth = result.corrections, result.truth.trained
+    joint, sigma2 = result.joint, result.joint_variance
     rows = []
     for i, p in enumerate(result.cell.measurement.points):
         rows.append([
             p.name, p.feature, ",".join(p.dofs), _trained(c.eq8[i], p.dofs),
             _trained(truth[i], p.dofs), _trained(c.eq8[i] - truth[i], p.dofs),
-            "; ".join(result.flags(i)) or "-",
+            _trained(joint[i], p.dofs), _trained(joint[i] - truth[i], p.dofs),
+            np.sqrt(sigma2[i]) * 1e3, "; ".join(result.flags(i)) or "-",
         ])
     return table(
-        ["point", "feature", "DOFs", "eq. 8 [mm|deg]", "truth [mm|deg]", "error [mm|deg]", "flags"], rows
+        ["point", "feature", "DOFs", "eq. 8 [mm|deg]", "truth [mm|deg]", "eq. 8 error",
+         "joint [mm|deg]", "joint error", "1-sigma [mm]", "flags"], rows
     )
 
 
@@ -45,13 +48,23 @@ SCORE_LABELS = {
     "none": "no correction",
     "eq7": "paper eq. 7 (no compensation)",
     "eq8": "paper eq. 8 (compensated)",
+    "joint": "joint estimate (GTSAM)",
 }
 
 
 def summary_table(result: JobResult) -> str:
     """RMS and max error of each method against the simulator's truth (trained DOFs)."""
     rows = [_score_row(SCORE_LABELS.get(k, k), s) for k, s in result.scores().items()]
-    return table(["method", "RMS [mm]", "max [mm]", "RMS [deg]", "max [deg]", "points"], rows)
+    est = result.run.estimate
+    return "\n".join([
+        table(["method", "RMS [mm]", "max [mm]", "RMS [deg]", "max [deg]", "points"], rows),
+        f"joint estimate: predicted RMS {result.joint_predicted_rms * 1e3:.3f} mm "
+        f"(observed {result.scores()['joint'].rms_translation * 1e3:.3f} mm), "
+        f"{int(est.outlier.sum())} outliers, {est.iterations} iterations, "
+        f"{est.solve_time * 1e3:.1f} ms",
+        "work-object pose correction: " + _trained(est.theta, ("x", "y", "z", "rx", "ry", "rz"))
+        + " [mm|deg] +- " + _trained(np.sqrt(np.diag(est.T_cov)), ("x", "y", "z", "rx", "ry", "rz")),
+    ])
 
 
 def training_lines(result: JobResult) -> list[str]:

@@ -83,7 +83,10 @@ class SvdReport:
 
 
 def pseudo_inverse(
-    S: np.ndarray, rcond: float | None = None, column_scale: np.ndarray | None = None
+    S: np.ndarray,
+    rcond: float | None = None,
+    column_scale: np.ndarray | None = None,
+    row_weight: np.ndarray | None = None,
 ) -> tuple[np.ndarray, SvdReport]:
     """Moore-Penrose pseudo-inverse J (k, m) of S (m, k) by SVD, with its :class:`SvdReport`.
 
@@ -92,7 +95,9 @@ def pseudo_inverse(
     SVD of ``S D`` instead and returns ``J = D (S D)^+``: identical to ``S^+`` when S has full
     column rank, while rank, condition and truncation refer to ``S D`` (columns in chosen
     units, e.g. per elemental move). With rank < k, J is then the minimum-norm inverse in the
-    ``D^-1``-weighted norm.
+    ``D^-1``-weighted norm. ``row_weight`` (m,) > 0, ``W``, weighs the sensor values (e.g. by
+    their inverse noise 1-sigma): ``J = D (W S D)^+ W``, the weighted least-squares inverse,
+    so a value that is noisy and barely sensitive does not leak its noise into J.
     """
     S = np.asarray(S, dtype=float)
     if S.ndim != 2 or 0 in S.shape:
@@ -103,17 +108,20 @@ def pseudo_inverse(
     d = np.ones(k) if column_scale is None else np.asarray(column_scale, dtype=float)
     if d.shape != (k,) or not np.all(np.isfinite(d) & (d > 0.0)):
         raise TrainingError(f"column_scale must be ({k},) finite and > 0; got {d!r}")
+    w = np.ones(m) if row_weight is None else np.asarray(row_weight, dtype=float)
+    if w.shape != (m,) or not np.all(np.isfinite(w) & (w > 0.0)):
+        raise TrainingError(f"row_weight must be ({m},) finite and > 0; got {w!r}")
     if rcond is None:
         rcond = max(m, k) * np.finfo(float).eps
     if not (np.isfinite(rcond) and rcond >= 0.0):
         raise TrainingError(f"rcond must be finite and >= 0; got {rcond!r}")
     try:
-        U, sv, Vt = np.linalg.svd(S * d, full_matrices=True)
+        U, sv, Vt = np.linalg.svd(w[:, None] * S * d, full_matrices=True)
     except np.linalg.LinAlgError as exc:
         raise TrainingError(f"SVD of the sensitivity matrix failed: {exc}") from exc
     s_max = sv[0]
     rank = int(np.count_nonzero(sv > rcond * s_max))
-    J = d[:, None] * ((Vt[:rank].T / sv[:rank]) @ U[:, :rank].T)
+    J = d[:, None] * ((Vt[:rank].T / sv[:rank]) @ U[:, :rank].T) * w[None, :]
     null_space = np.linalg.qr(d[:, None] * Vt[rank:].T)[0] if rank < k else np.zeros((k, 0))
     condition = float(s_max / sv[rank - 1]) if rank == k else float("inf")
     report = SvdReport(
@@ -232,7 +240,11 @@ def _dof_of_sample(offsets: np.ndarray, dofs: tuple[str, ...]) -> np.ndarray:
 
 
 def train_from_samples(
-    offsets: np.ndarray, values: np.ndarray, dofs: Sequence[str], rcond: float | None = None
+    offsets: np.ndarray,
+    values: np.ndarray,
+    dofs: Sequence[str],
+    rcond: float | None = None,
+    value_sigma: np.ndarray | None = None,
 ) -> PointTraining:
     """Train a point from recorded samples: one nominal (zero offset) plus moves along one DOF.
 
@@ -242,6 +254,9 @@ def train_from_samples(
         values: (n, m) feature values at those offsets (finite).
         dofs: trained DOF names, in :data:`DOF_NAMES` order.
         rcond: SVD truncation, see :func:`pseudo_inverse`.
+        value_sigma: (m,) noise 1-sigma of each feature value (m or rad): J is then the
+            noise-weighted inverse (``row_weight = 1 / value_sigma``); None weighs all alike
+            (the paper's plain pseudo-inverse).
     """
     dofs = _validate_dofs(dofs)
     offsets = np.asarray(offsets, dtype=float)
@@ -275,7 +290,8 @@ def train_from_samples(
         S[:, j] = tc @ vc / (tc @ tc)
         residual = np.maximum(residual, np.abs(vc - np.outer(tc, S[:, j])).max(axis=0))
         steps[j] = np.abs(t).max()
-    J, report = pseudo_inverse(S, rcond=rcond, column_scale=steps)
+    weight = None if value_sigma is None else 1.0 / np.asarray(value_sigma, dtype=float)
+    J, report = pseudo_inverse(S, rcond=rcond, column_scale=steps, row_weight=weight)
     null_names = set().union(*report.null_dofs(dofs))
     return PointTraining(
         dofs=dofs,

@@ -1,0 +1,215 @@
+"""The joint estimate: pose correction T and local deviations d_i of one measurement run.
+
+Gauss-Newton on ``theta`` (the only nonlinearity is ``R p`` in the pose correction) with
+IRLS robust weights. GTSAM eliminates the linear :class:`gtsam.GaussianFactorGraph` of the
+rows linearised at ``theta_lin``; further Gauss-Newton steps reuse that factorisation
+(GTSAM back-substitution) with the exact gradient. Marginals come from the last Bayes net
+(:mod:`estimation.marginals`). See docs/estimation.md for the model.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import graph
+from .marginals import JointBlocks, correction_covariance, joint_blocks, square_root_blocks
+from .model import (
+    LinearisedMeasurements,
+    Measurements,
+    gradient_mismatch,
+    linearisation_error,
+    linearise_measurements,
+    pose_correction,
+    pose_correction_jacobian,
+    pose_from_theta,
+    whiten_measurements,
+    whitened_residual,
+)
+from .predict import predict_corrections
+from .prior import Chain
+from .problem import EstimationProblem, EstimationSettings
+from .robust import robust_weights
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Result of :func:`estimate` (problem's point order, work-object frame and axes).
+
+    Attributes:
+        T: (4, 4) estimated work-object pose correction: a nominal point ``p`` is at
+            ``T p`` (``T = correction_pose(theta)``).
+        theta: (6,) ``[t, r]`` (m, rad), the correction vector of ``T``.
+        T_cov: (6, 6) covariance of ``theta`` (order ``[t, r]``: linear first).
+        corrections: (N, 6) full correction ``c(T, p_i) + d_i`` the robot needs at each
+            point, ``[x, y, z, rx, ry, rz]`` m, rad.
+        cov: (N, 6, 6) marginal covariance of each correction (pose, deviation and cross
+            terms).
+        deviations: (N, 6) local deviations ``d_i``.
+        outlier: (N,) bool, measured points whose whitened residual norm exceeds the
+            outlier threshold.
+        whitened_residual: (N,) norm of each measured point's whitened residual (NaN for
+            points without a measurement).
+        weights: (N,) robust weight used in the last solve (NaN without a measurement).
+        iterations: GTSAM calls taken (eliminations and simplified Gauss-Newton steps).
+        converged: the stopping rule of :class:`EstimationSettings` was met.
+        solve_time: s, wall time of :func:`estimate` (build, solves and marginals).
+        linearisation_point: (6,) ``theta`` at which the measurement rows of the last
+            factorisation were linearised: all covariances are those of the problem
+            linearised there (they differ from the ones at ``theta`` by a relative
+            O(|rotation difference|), < 1e-2 for placements below 0.5 deg).
+        problem, chain, joint: the input, its OU chain and the joint covariance blocks
+            that :meth:`predict` uses.
+    """
+
+    T: np.ndarray
+    theta: np.ndarray
+    T_cov: np.ndarray
+    corrections: np.ndarray
+    cov: np.ndarray
+    deviations: np.ndarray
+    outlier: np.ndarray
+    whitened_residual: np.ndarray
+    weights: np.ndarray
+    iterations: int
+    converged: bool
+    solve_time: float
+    linearisation_point: np.ndarray
+    problem: EstimationProblem
+    chain: Chain
+    joint: JointBlocks
+
+    def predict(self, feature: np.ndarray, arclength: np.ndarray,
+                p_wobj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Correction and covariance at unmeasured points (application-robot points).
+
+        Args:
+            feature: (Q,) int feature index of each query point.
+            arclength: (Q,) m along that feature.
+            p_wobj: (Q, 3) m nominal position, work-object frame.
+
+        Returns:
+            mean (Q, 6) ``c(T, p) + E[d(s)]`` and covariance (Q, 6, 6), from the OU bridge
+            between the neighbouring estimated deviations on the feature (one-sided beyond
+            the ends, the prior on a feature without points).
+        """
+        return predict_corrections(self.problem, self.chain, self.joint, self.theta,
+                                   self.linearisation_point, self.deviations, feature,
+                                   arclength, p_wobj)
+
+
+RELINEARISE = 1.0
+"""Linearisation error (whitened, max over points) beyond which the measurement rows are
+relinearised and refactorised instead of taking simplified Gauss-Newton steps."""
+
+
+def _simplified_step(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np.ndarray,
+                     chain: Chain, solution: graph.GraphSolution, theta: np.ndarray,
+                     deviations: np.ndarray,
+                     weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Newton step with the factorisation of ``solution``: ``x_f - H^-1 (g - g_lin)``.
+
+    ``H (x - x_f)`` is the gradient of the factorised linear problem at ``x``, so adding
+    the measurement rows' gradient mismatch gives the exact gradient ``g(x)``, and
+    ``x - H^-1 g(x) = x_f - H^-1 (g - g_lin)(x)``.
+    """
+    g_theta, g_meas = gradient_mismatch(meas, lin, p_wobj, theta, deviations, weights)
+    g_dev = np.zeros_like(deviations)
+    g_dev[meas.index] = g_meas
+    step_theta, step_dev = graph.information_solve(solution.bayes_net, chain, g_theta, g_dev)
+    return solution.theta - step_theta, solution.deviations - step_dev
+
+
+def estimate(problem: EstimationProblem, settings: EstimationSettings | None = None,
+             prior: graph.PriorGraph | None = None) -> Estimate:
+    """Jointly estimate the pose correction and the local deviations of ``problem``.
+
+    ``prior`` (from :func:`estimation.prepare_prior`) reuses the program-only part of the
+    graph across the runs of one robot program; it is checked against ``problem``.
+
+    Gauss-Newton with GTSAM's factorisation reused (simplified Gauss-Newton): the graph
+    linearised at ``theta_lin`` is eliminated once; while the linearisation error of the
+    iterate is at least ``settings.tol``, the exact gradient at the iterate is computed
+    and a step ``x_f - H^-1 (g - g_lin)`` is taken with GTSAM's two triangular solves
+    (the fixed point is the exact nonlinear optimum) until the predicted next step is
+    below ``tol`` (whitened residual units). The graph is refactorised when
+    robust weights move by ``tol`` or more (only those points' factors are rebuilt) and
+    relinearised at the iterate when its linearisation error exceeds :data:`RELINEARISE`.
+    Stops when no step is needed (``converged``) or after ``max_iterations`` GTSAM calls.
+    """
+    settings = EstimationSettings() if settings is None else settings
+    start = time.perf_counter()
+    n = problem.n_points
+    tol = settings.tol
+    if prior is None:
+        prior = graph.prepare_prior(problem)
+    else:
+        prior.check(problem)
+    chain, ordering = prior.chain, prior.ordering
+    meas = whiten_measurements(problem)
+    everyone = np.arange(meas.index.size)
+    theta_lin = np.zeros(6)
+    weights = np.ones(meas.index.size)
+    lin = linearise_measurements(meas, problem.p_wobj, theta_lin, weights)
+    factors = graph.measurement_factors(meas, lin, chain, n, everyone)
+    linear = graph.assemble(prior.graph, factors)
+    variable_index = graph.variable_index(linear)
+    solution = graph.solve(linear, chain, ordering, variable_index)
+    theta, deviations = solution.theta, solution.deviations
+    previous = None  # whitened residual before the last simplified step
+    iteration, converged = 1, False
+    while True:
+        corrections = pose_correction(theta, problem.p_wobj) + deviations
+        residual = whitened_residual(meas, corrections)
+        norm = np.linalg.norm(residual, axis=1)
+        new_weights = robust_weights(norm, settings.robust, settings.robust_k)
+        reweight = np.flatnonzero(np.abs(new_weights - weights) >= tol)
+        mismatch = np.abs(linearisation_error(meas, problem.p_wobj, theta_lin, theta)).max(
+            initial=0.0)
+        # Contraction of the simplified steps: the Jacobian depends on the rotation only and
+        # changes by at most ~2 |r - r_lin| relative, so the next step is that times the last.
+        next_step = np.inf if previous is None else (
+            2.0 * np.linalg.norm(theta[3:] - theta_lin[3:])
+            * np.abs(residual - previous).max(initial=0.0))
+        if reweight.size == 0 and (mismatch < tol or next_step < tol):
+            converged = True
+            break
+        if iteration == settings.max_iterations:
+            break
+        iteration += 1
+        if reweight.size == 0 and mismatch < RELINEARISE:
+            theta, deviations = _simplified_step(meas, lin, problem.p_wobj, chain, solution,
+                                                 theta, deviations, weights)
+            previous = residual
+            continue
+        if mismatch >= RELINEARISE:
+            theta_lin, weights, changed = theta, new_weights, everyone
+        else:
+            weights = weights.copy()
+            weights[reweight] = new_weights[reweight]
+            changed = reweight
+        lin = linearise_measurements(meas, problem.p_wobj, theta_lin, weights)
+        rebuilt = graph.measurement_factors(meas, lin, chain, n, changed)
+        for slot, factor in zip(changed.tolist(), rebuilt, strict=True):
+            factors[slot] = factor
+        solution = graph.solve(graph.assemble(prior.graph, factors), chain, ordering,
+                               variable_index)
+        theta, deviations = solution.theta, solution.deviations
+        previous = None
+
+    joint = joint_blocks(square_root_blocks(solution.bayes_net, n), chain)
+    cov = correction_covariance(pose_correction_jacobian(theta_lin, problem.p_wobj), joint.T,
+                                joint.dT, joint.dd)
+    residual_norm = np.full(n, np.nan)
+    residual_norm[meas.index] = norm
+    used_weights = np.full(n, np.nan)
+    used_weights[meas.index] = weights
+    return Estimate(
+        T=pose_from_theta(theta), theta=theta, T_cov=joint.T, corrections=corrections,
+        cov=cov, deviations=deviations,
+        outlier=np.nan_to_num(residual_norm, nan=0.0) > settings.outlier_threshold,
+        whitened_residual=residual_norm, weights=used_weights, iterations=iteration,
+        converged=converged, solve_time=time.perf_counter() - start,
+        linearisation_point=theta_lin, problem=problem, chain=chain, joint=joint)

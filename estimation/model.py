@@ -1,0 +1,185 @@
+"""The measurement model: what the work-object pose correction does at a point, and the
+whitened measurement rows of each point.
+
+The work-object pose correction ``T = (R, t)`` is parametrised by its own correction vector
+``theta = [t, r]`` (m, rad; ``R = exp(r)``, the project's linear-first order), i.e.
+``T = correction_pose(theta)``. It maps a nominal point ``p`` (work-object frame) to where it
+actually is, ``R p + t``; the correction it causes at ``p`` is
+
+    c(theta, p) = [R p + t - p,  r]                                          (m, rad)
+
+(rotation about the point itself, work-object axes). ``theta`` is the Gauss-Newton
+variable of ``T``: a global chart, so there is no retraction and no GTSAM Pose3 tangent
+(``[w, v]``) anywhere in the estimation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from pathcorr.errors import EstimationError
+from pathcorr.geometry import correction_between, correction_pose, exp_so3
+
+from .problem import EstimationProblem
+
+
+def pose_from_theta(theta: np.ndarray) -> np.ndarray:
+    """Pose correction ``T`` (4, 4) of its correction vector ``theta = [t, r]`` (6,)."""
+    return correction_pose(theta)
+
+
+def theta_from_pose(T: np.ndarray) -> np.ndarray:
+    """Correction vector ``theta = [t, log R]`` (6,) of a pose correction ``T`` (4, 4)."""
+    return correction_between(np.eye(4), T)
+
+
+def skew_batch(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices (..., 3, 3) of vectors (..., 3)."""
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
+def pose_correction(theta: np.ndarray, p_wobj: np.ndarray) -> np.ndarray:
+    """Correction (N, 6) that ``T(theta)`` causes at points ``p_wobj`` (N, 3) m, wobj axes."""
+    p_wobj = np.asarray(p_wobj, dtype=float)
+    R = exp_so3(theta[3:])
+    out = np.empty(p_wobj.shape[:-1] + (6,))
+    out[..., :3] = p_wobj @ R.T + theta[:3] - p_wobj
+    out[..., 3:] = theta[3:]
+    return out
+
+
+def pose_correction_jacobian(theta: np.ndarray, p_wobj: np.ndarray) -> np.ndarray:
+    """Jacobian (N, 6, 6) of :func:`pose_correction` with respect to ``theta``.
+
+    ``d(R p)/dr = -[R p]x J_l(r)`` with ``J_l`` the left Jacobian of SO(3) (GTSAM's
+    ``SO3.ExpmapDerivative`` is the right one, ``J_l(r) = J_r(-r)``).
+    """
+    p_wobj = np.asarray(p_wobj, dtype=float)
+    R = exp_so3(theta[3:])
+    J_left = gtsam.SO3.ExpmapDerivative(-np.asarray(theta[3:], dtype=float))
+    out = np.zeros(p_wobj.shape[:-1] + (6, 6))
+    out[..., :3, :3] = np.eye(3)
+    out[..., 3:, 3:] = np.eye(3)
+    out[..., :3, 3:] = -skew_batch(p_wobj @ R.T) @ J_left
+    return out
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """Whitened measurement rows of the measured points (M of them).
+
+    For point ``index[m]`` with ``k = rows[m]`` trained DOFs, ``W[m, :k]`` is
+    ``L^-1 P blockdiag(R, R)^T`` (``R = R_wobj_train``, ``P`` selects the trained DOFs,
+    ``L L^T`` their noise covariance block) and ``z[m, :k] = L^-1 P dx``; rows ``k..5`` are
+    zero. The whitened residual of a work-object correction ``y`` (6,) at the point is
+    ``W[m] y - z[m]``.
+
+    Attributes:
+        index: (M,) point indices with at least one trained DOF and ``valid``.
+        rows: (M,) number of trained DOFs.
+        W: (M, 6, 6) whitening-selection matrices (1/m, 1/rad columns).
+        z: (M, 6) whitened measured corrections (dimensionless).
+    """
+
+    index: np.ndarray
+    rows: np.ndarray
+    W: np.ndarray
+    z: np.ndarray
+
+
+def whiten_measurements(problem: EstimationProblem) -> Measurements:
+    """Whitening rows of every measured point (grouped by trained-DOF pattern).
+
+    In the point's own axes (``R_wobj_train``) the rows are ``L^-1 P``; ``W`` maps a
+    work-object correction ``y`` through ``blockdiag(R, R)^T`` first.
+    """
+    measured = problem.measured
+    index = np.flatnonzero(measured.any(axis=1))
+    rows = measured[index].sum(axis=1)
+    W_own = np.zeros((index.size, 6, 6))
+    code = measured[index] @ (1 << np.arange(6))
+    for pattern in np.unique(code):
+        members = np.flatnonzero(code == pattern)
+        dofs = np.flatnonzero(measured[index[members[0]]])
+        block = problem.cov[index[members]][:, dofs][:, :, dofs]
+        try:
+            L = np.linalg.cholesky(block)
+        except np.linalg.LinAlgError:
+            bad = members[np.linalg.eigvalsh(block).min(axis=1) <= 0.0]
+            point = int(index[bad[0]]) if bad.size else int(index[members[0]])
+            raise EstimationError(f"EstimationProblem.cov: trained block of point {point} is "
+                                  "not positive definite") from None
+        k = np.arange(dofs.size)
+        W_own[members[:, None, None], k[None, :, None], dofs[None, None, :]] = np.linalg.inv(L)
+    z = np.einsum("mij,mj->mi", W_own, problem.dx[index])
+    R_train_wobj = np.swapaxes(problem.R_wobj_train[index], 1, 2)
+    W = np.concatenate([W_own[:, :, :3] @ R_train_wobj, W_own[:, :, 3:] @ R_train_wobj], axis=2)
+    return Measurements(index=index, rows=rows, W=W, z=z)
+
+
+@dataclass(frozen=True)
+class LinearisedMeasurements:
+    """Measurement rows linearised at ``theta0``, robust weights applied.
+
+    Row block of point ``index[m]`` (first ``rows[m]`` rows meaningful):
+    ``A_T[m] theta + A_d[m] d_i = b[m]`` in the least-squares sense, unit noise.
+    """
+
+    A_T: np.ndarray
+    A_d: np.ndarray
+    b: np.ndarray
+
+
+def linearise_measurements(meas: Measurements, p_wobj: np.ndarray, theta0: np.ndarray,
+                           weights: np.ndarray) -> LinearisedMeasurements:
+    """Linearise the whitened measurement rows at ``theta0`` with per-point weights (M,).
+
+    ``W (c(theta0) + C (theta - theta0) + d) - z`` with ``C`` the pose-correction Jacobian,
+    each point's rows scaled by ``sqrt(weight)``.
+    """
+    p = p_wobj[meas.index]
+    C = pose_correction_jacobian(theta0, p)
+    c0 = pose_correction(theta0, p)
+    s = np.sqrt(weights)[:, None]
+    A_T = (meas.W @ C) * s[:, :, None]
+    b = (meas.z - np.einsum("mij,mj->mi", meas.W, c0 - C @ theta0)) * s
+    return LinearisedMeasurements(A_T=A_T, A_d=meas.W * s[:, :, None], b=b)
+
+
+def linearisation_error(meas: Measurements, p_wobj: np.ndarray, theta0: np.ndarray,
+                        theta1: np.ndarray) -> np.ndarray:
+    """Whitened error (M, 6) of the measurement rows linearised at ``theta0``, at ``theta1``."""
+    p = p_wobj[meas.index]
+    linear = pose_correction(theta0, p) + pose_correction_jacobian(theta0, p) @ (theta1 - theta0)
+    return np.einsum("mij,mj->mi", meas.W, pose_correction(theta1, p) - linear)
+
+
+def gradient_mismatch(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np.ndarray,
+                      theta: np.ndarray, deviations: np.ndarray,
+                      weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gradient of the weighted measurement rows at ``(theta, deviations)`` minus the
+    gradient of their linearisation ``lin`` (same weights): ``(g_theta (6,), g_d (M, 6))``.
+
+    Prior and chain rows are linear, so this is all that separates the exact least-squares
+    gradient from the one of the factorised linear problem.
+    """
+    p = p_wobj[meas.index]
+    d = deviations[meas.index]
+    s = np.sqrt(weights)[:, None]
+    r_true = (np.einsum("mij,mj->mi", meas.W, pose_correction(theta, p) + d) - meas.z) * s
+    r_lin = lin.A_T @ theta + np.einsum("mij,mj->mi", lin.A_d, d) - lin.b
+    J_T = (meas.W @ pose_correction_jacobian(theta, p)) * s[:, :, None]
+    g_theta = np.einsum("mij,mi->j", J_T, r_true) - np.einsum("mij,mi->j", lin.A_T, r_lin)
+    return g_theta, np.einsum("mij,mi->mj", lin.A_d, r_true - r_lin)
+
+
+def whitened_residual(meas: Measurements, corrections: np.ndarray) -> np.ndarray:
+    """Whitened residuals (M, 6) of full corrections (N, 6) at the measured points."""
+    return np.einsum("mij,mj->mi", meas.W, corrections[meas.index]) - meas.z

@@ -1,0 +1,99 @@
+"""Compiled batch driver: one loop over profiles, scratch allocated once per batch.
+
+numba's ``cache=True`` keys each compiled function on its own source file only, so a
+cached kernel whose callees changed in a sibling module would run stale machine code.
+:func:`_drop_stale_caches` hashes the package's sources at import and drops this package's
+numba cache when they changed; the kernels then compile once (a few seconds) and are cached
+again.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from pathcorr.features import status as st
+from pathcorr.features._fit import compact
+from pathcorr.features.fillet import extract_fillet
+from pathcorr.features.params import P_MAX_RMS, P_MIN_POINTS, P_RANGE_MARGIN
+from pathcorr.features.step import extract_step
+from pathcorr.features.vgroove import extract_vgroove
+
+
+def _drop_stale_caches() -> None:
+    here = Path(__file__).parent
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(here.glob("*.py"))))
+    cache = here / "__pycache__"
+    stamp = cache / "kernels.sha256"
+    try:
+        if stamp.exists() and stamp.read_text() == digest.hexdigest():
+            return
+        for stale in cache.glob("*.nb[ci]"):
+            stale.unlink()
+        cache.mkdir(exist_ok=True)
+        stamp.write_text(digest.hexdigest())
+    except OSError:  # read-only install: numba caches elsewhere, sources do not change
+        return
+
+
+_drop_stale_caches()
+
+KIND_CODES: dict[str, int] = {"step": 0, "lap": 0, "fillet": 1, "vgroove": 2}
+"""Kernel of each feature kind (lap edges are found like step edges)."""
+
+
+@njit(cache=True, error_model="numpy")
+def run_batch(profiles, code, prm, values, status, detail, rms, inliers):
+    """Extract features of ``profiles`` (N, n, 2) with kernel ``code`` and parameters
+    ``prm``; fills ``values`` (N, 3) (NaN unless ok), ``status``, ``detail``, ``rms``,
+    ``inliers`` (N,)."""
+    n = profiles.shape[1]
+    y = np.empty(n)
+    z = np.empty(n)
+    idx = np.empty(n, dtype=np.int64)
+    w = np.empty(n)
+    buf = np.empty(n)
+    cum = np.empty((6, n + 1))
+    breaks = np.empty(5, dtype=np.int64)
+    lines = np.empty((4, 4))
+    cuts = np.empty(4)
+    counts = np.empty(4, dtype=np.int64)
+    out = np.empty(3)
+    for p in range(profiles.shape[0]):
+        values[p, :] = math.nan
+        m, y0, z0, ymin, ymax, zmin, zmax = compact(profiles[p], y, z, idx)
+        if m < prm[P_MIN_POINTS] or m < 4:
+            status[p] = st.TOO_FEW_POINTS
+            detail[p] = m
+            rms[p] = math.nan
+            inliers[p] = 0
+            continue
+        if code == 0:
+            s, d, r, k = extract_step(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks,
+                                  lines, cuts, counts, out)
+        elif code == 1:
+            s, d, r, k = extract_fillet(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks,
+                                    lines, cuts, counts, out)
+        else:
+            s, d, r, k = extract_vgroove(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks,
+                                     lines, cuts, counts, out)
+        if s == st.OK and r > prm[P_MAX_RMS]:
+            s = st.BAD_RESIDUAL
+            d = r
+        if s == st.OK:
+            beyond = max(ymin - out[0], out[0] - ymax, zmin - out[1], out[1] - zmax, 0.0)
+            if beyond > prm[P_RANGE_MARGIN]:
+                s = st.OUT_OF_RANGE
+                d = beyond
+        if s == st.OK:
+            values[p, 0] = out[0]
+            values[p, 1] = out[1]
+            values[p, 2] = out[2]
+        status[p] = s
+        detail[p] = d
+        rms[p] = r
+        inliers[p] = k

@@ -1,0 +1,68 @@
+"""Extraction parameters: names, defaults (SI) and their slots in the kernels' array.
+
+Common to every kind:
+
+``min_points``
+    fewest valid points a profile must have.
+``max_rms`` (m)
+    largest rms residual of the inliers to their lines.
+``sigma_min`` (m)
+    floor of the robust noise scale (keeps noise-free profiles well defined).
+``tukey_c``
+    Tukey biweight cut-off in robust scales; points beyond it are outliers.
+``n_iter``
+    reweighting rounds of the robust segmentation.
+``range_margin`` (m)
+    how far the feature may lie outside the bounding box of the measured points.
+``min_seg_points``
+    fewest inliers every fitted surface needs.
+``min_inlier_fraction``
+    fewest inliers, as a fraction of the valid points.
+
+Per kind: ``step`` / ``lap``: ``min_height`` (m) smallest step between upper and base
+surface. ``fillet``: ``min_angle`` (rad) smallest angle between base and wall,
+``base_side`` (+1 / -1: the base plate lies on the +y / -y side of the root in the profile;
+0: the surface closer to perpendicular to the sensor's z axis), ``max_gap`` (m) largest
+distance from the root to the nearest inlier of either line. ``vgroove``: ``min_depth``
+(m) smallest depth of the groove below the plate tops, ``min_angle`` (rad) smallest angle
+between the bevels.
+"""
+
+from __future__ import annotations
+
+import math
+
+P_MIN_POINTS = 0
+P_MAX_RMS = 1
+P_SIGMA_MIN = 2
+P_TUKEY_C = 3
+P_N_ITER = 4
+P_RANGE_MARGIN = 5
+P_MIN_SEG = 6
+P_MIN_INLIER_FRACTION = 7
+P_KIND_A = 8
+P_KIND_B = 9
+P_KIND_C = 10
+N_PARAMS = 11
+
+COMMON: dict[str, float] = {
+    "min_points": 20.0,
+    "max_rms": 1e-4,
+    "sigma_min": 1e-7,
+    "tukey_c": 4.685,
+    "n_iter": 2.0,
+    "range_margin": 0.002,
+    "min_seg_points": 5.0,
+    "min_inlier_fraction": 0.5,
+}
+"""Defaults shared by every kind, in slot order 0..7."""
+
+PER_KIND: dict[str, dict[str, float]] = {
+    "step": {"min_height": 3e-4},
+    "lap": {"min_height": 3e-4},
+    "fillet": {"min_angle": math.radians(15.0), "base_side": 0.0, "max_gap": 0.002},
+    "vgroove": {"min_depth": 5e-4, "min_angle": math.radians(15.0)},
+}
+"""Kind-specific defaults, in slot order from :data:`P_KIND_A`."""
+
+INTEGER_PARAMS = frozenset({"min_points", "n_iter", "min_seg_points", "base_side"})

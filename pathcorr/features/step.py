@@ -1,0 +1,163 @@
+"""Step (and lap) edge kernel: pivot = upper corner, angle = base surface line.
+
+The profile is split into two robust lines; the one nearer the sensor origin is the upper
+surface. Points between the upper surface's last inlier and the base surface's first
+inlier are flank candidates. With at least two consistent flank points the pivot is the
+intersection of the upper line and the flank line (exact for noise-free points). Otherwise
+the flank is hidden (laser shadow or camera occlusion): the corner lies on the upper line
+between the last upper sample and where the next ray would have hit, and the pivot is put
+half a sample spacing beyond the last upper sample (error at most half a spacing). The
+spacing is measured along the upper line from its inliers, so the rule is invariant under
+rigid motions of the profile.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from pathcorr.features import status as st
+from pathcorr.features._fit import (
+    CY,
+    CZ,
+    TY,
+    TZ,
+    best_split,
+    fit_line,
+    folded_angle,
+    intersect,
+    residual,
+    segment_fit,
+    sine_between,
+)
+from pathcorr.features.params import (
+    P_KIND_A,
+    P_MIN_INLIER_FRACTION,
+    P_MIN_SEG,
+    P_N_ITER,
+    P_SIGMA_MIN,
+    P_TUKEY_C,
+)
+
+_SPACING_BACK = 8
+"""Upper-surface inliers between the two samples that measure the sample spacing."""
+
+
+_RAY_SINE = 0.26
+"""sin of the largest angle (15 deg) assumed between the rays and the surface normals."""
+
+
+@njit(cache=True, error_model="numpy")
+def _flank(y, z, w, lo, hi, upper, lower, cut_u, cut_l, flank):
+    """Fit the flank line to the points in ``(lo, hi)`` that lie between the two surfaces,
+    dropping the worst point while the fit is inconsistent; returns the points used.
+
+    Range noise moves a flank point mostly along the flank (rays run nearly parallel to
+    it), so the consistency tolerance is the surfaces' cut-off scaled by the sine of the
+    largest angle between ray and flank.
+    """
+    below_u = 1.0 if residual(upper, lower[CY], lower[CZ]) > 0.0 else -1.0
+    above_l = 1.0 if residual(lower, upper[CY], upper[CZ]) > 0.0 else -1.0
+    count = 0
+    for i in range(lo + 1, hi):
+        inside = (residual(upper, y[i], z[i]) * below_u > cut_u
+                  and residual(lower, y[i], z[i]) * above_l > cut_l)
+        w[i] = 1.0 if inside else 0.0
+        count += 1 if inside else 0
+    while count >= 2:
+        fit_line(y, z, w, lo + 1, hi, flank)
+        tol = max(cut_u, cut_l) * (abs(flank[TY] * upper[TY] + flank[TZ] * upper[TZ]) + _RAY_SINE)
+        worst = -1
+        worst_r = tol
+        for i in range(lo + 1, hi):
+            if w[i] > 0.0:
+                r = abs(residual(flank, y[i], z[i]))
+                if r > worst_r:
+                    worst_r = r
+                    worst = i
+        if worst < 0 or count == 2:
+            return count
+        w[worst] = 0.0
+        count -= 1
+    return count
+
+
+@njit(cache=True, error_model="numpy")
+def extract_step(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts, counts,
+                 out):
+    """Step / lap features of the centred points ``y, z`` [:m]; writes ``out[:2]`` pivot
+    (profile coordinates, m) and ``out[2]`` angle (rad). Returns (status, detail, rms,
+    inliers)."""
+    j = best_split(y, z, 0, m, 2, cum, 8)
+    if j < 0:
+        return st.NO_SURFACE, 0.0, math.nan, 0
+    breaks[0] = 0
+    breaks[1] = j
+    breaks[2] = m
+    ln = lines[:2]
+    total, rms = segment_fit(y, z, breaks[:3], ln, cuts[:2], counts[:2], int(prm[P_N_ITER]),
+                             prm[P_TUKEY_C], prm[P_SIGMA_MIN], 2, w, buf, cum)
+    fewest = min(counts[0], counts[1])
+    if fewest < prm[P_MIN_SEG]:
+        return st.NO_SURFACE, float(fewest), rms, total
+    if total < prm[P_MIN_INLIER_FRACTION] * m:
+        return st.FEW_INLIERS, total / m, rms, total
+    # Upper surface: the line nearer the sensor origin (at -(y0, z0) in centred coordinates).
+    u = 0 if abs(residual(ln[0], -y0, -z0)) < abs(residual(ln[1], -y0, -z0)) else 1
+    lo_k = 1 - u
+    upper = ln[u]
+    lower = ln[lo_k]
+    cut_u = cuts[u]
+    cut_l = cuts[lo_k]
+    step = 1 if u == 0 else -1  # index direction from the upper surface towards the edge
+    last = -1
+    first = -1
+    for i in range(breaks[u], breaks[u + 1]):
+        if w[i] > 0.0 and (last < 0 or (i - last) * step > 0):
+            last = i
+    for i in range(breaks[lo_k], breaks[lo_k + 1]):
+        if w[i] > 0.0 and (first < 0 or (first - i) * step > 0):
+            first = i
+    # Unit direction along the upper line pointing towards the edge.
+    ey = upper[TY]
+    ez = upper[TZ]
+    if (y[last] - upper[CY]) * ey + (z[last] - upper[CZ]) * ez < 0.0:
+        ey = -ey
+        ez = -ez
+    # Sample spacing per ray along the upper line, from an inlier a few samples back.
+    ref = last
+    seen = 0
+    i = last - step
+    while breaks[u] <= i < breaks[u + 1] and seen < _SPACING_BACK:
+        if w[i] > 0.0:
+            ref = i
+            seen += 1
+        i -= step
+    s_last = (y[last] - upper[CY]) * ey + (z[last] - upper[CZ]) * ez
+    h = abs(s_last - ((y[ref] - upper[CY]) * ey + (z[ref] - upper[CZ]) * ez))
+    h /= max(abs(idx[last] - idx[ref]), 1)
+    lo = min(last, first)
+    hi = max(last, first)
+    flank = lines[2]
+    found = False
+    n_flank = _flank(y, z, w, lo, hi, upper, lower, cut_u, cut_l, flank)
+    if n_flank >= 2 and sine_between(upper, flank) > 0.17 and intersect(upper, flank, out):
+        # The corner lies between the last upper sample's ray and the first flank ray.
+        i = last + step
+        while w[i] == 0.0:
+            i += step
+        rays = abs(idx[i] - idx[last])
+        s_piv = (out[0] - upper[CY]) * ey + (out[1] - upper[CZ]) * ez - s_last
+        found = -h <= s_piv <= (rays + 1.0) * h
+    if not found:
+        s_piv = s_last + 0.5 * h
+        out[0] = upper[CY] + s_piv * ey
+        out[1] = upper[CZ] + s_piv * ez
+    height = abs(residual(lower, out[0], out[1]))
+    if height < prm[P_KIND_A]:
+        return st.NO_HEIGHT, height, rms, total
+    out[0] += y0
+    out[1] += z0
+    out[2] = folded_angle(lower)
+    return st.OK, 0.0, rms, total

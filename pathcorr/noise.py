@@ -1,0 +1,79 @@
+"""Noise model of the per-point corrections: what the joint estimation weighs them by.
+
+A per-point correction (paper eq. 8) ``dx = J (s0 - s) + P (x - x0)`` carries
+
+* the sensor's feature noise twice, through ``J``: in ``s0`` (the training's nominal
+  measurement) and in ``s``. The feature noise is *characterised* once per cell from the
+  sensor's own noise figures: profiles simulated at each feature's nominal view, features
+  extracted, their sample covariance taken (the datasheet noise of a real sensor gives
+  the same figures; the extractor's robustness is part of what is characterised);
+* the measuring robot's repeatability twice (training and measurement visit), isotropic;
+* the trigger timing: the profile is taken ``latency + jitter`` after the pose is
+  latched, while the robot moves at the point's speed along its path; both enter as a
+  displacement along the motion direction (a conservative treatment of the latency).
+
+All in each point's training frame (m, rad).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from estimation import measurement_covariance
+from pathcorr.cell import Cell
+from pathcorr.features import extract_batch
+from pathcorr.geometry import dof_indices, inverse
+from pathcorr.sensor.laser import simulate_profiles
+from pathcorr.training import PointTraining
+
+CHARACTERISATION_PROFILES = 400
+"""Profiles simulated per feature to characterise its feature noise."""
+
+
+def feature_noise(cell: Cell, rng: np.random.Generator, n: int = CHARACTERISATION_PROFILES) -> np.ndarray:
+    """Feature-value covariance (N, 3, 3) per correction point, from its feature's nominal view.
+
+    One characterisation per feature (its first correction point's nominal relation), with
+    ``n`` profiles drawn from the sensor's noise figures; a floor of 1e-12 (m or rad)^2 on
+    the diagonal keeps a noise-free sensor's covariance invertible.
+    """
+    points = cell.measurement.points
+    by_feature: dict[str, np.ndarray] = {}
+    for f in cell.workobject.features:
+        first = next((p for p in points if p.feature == f.name), None)
+        if first is None:
+            continue
+        T_wobj_sensor = first.T_wobj_tcp @ inverse(cell.sensor.T_sensor_tcp)
+        T_sensor_feature = np.repeat((inverse(T_wobj_sensor) @ first.T_wobj_feature)[None], n, axis=0)
+        profiles = simulate_profiles(T_sensor_feature, f.section, cell.sensor.spec, rng)
+        batch = extract_batch(profiles, f.section.kind)
+        values = batch.values[batch.ok]
+        cov = np.cov(values.T) if len(values) > 3 else np.full((3, 3), np.nan)
+        by_feature[f.name] = cov + 1e-12 * np.eye(3)
+    return np.stack([by_feature[p.feature] for p in points])
+
+
+def motion_directions(cell: Cell) -> np.ndarray:
+    """Unit motion direction (N, 3) at each correction point, in its training frame."""
+    p = np.array([q.T_wobj_tcp[:3, 3] for q in cell.measurement.points])
+    d = np.gradient(p, axis=0) if len(p) > 1 else np.array([[1.0, 0.0, 0.0]])
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    return np.einsum("nji,nj->ni", np.stack([q.R_wobj_train for q in cell.measurement.points]), d)
+
+
+def correction_covariances(
+    cell: Cell, trainings: tuple[PointTraining, ...], sigma_s: np.ndarray
+) -> np.ndarray:
+    """Noise covariance (N, 6, 6) of each point's eq. 8 correction, training frame.
+
+    ``sigma_s`` (N, 3, 3) is the feature noise (:func:`feature_noise`).
+    """
+    rep = np.sqrt(2.0 / 3.0) * cell.measurement_robot.accuracy.repeatability
+    timing = np.hypot(cell.sensor.trigger_latency, cell.sensor.trigger_jitter)
+    directions = motion_directions(cell)
+    out = []
+    for i, (p, t) in enumerate(zip(cell.measurement.points, trainings, strict=True)):
+        out.append(measurement_covariance(
+            t.J, 2.0 * sigma_s[i], rep, p.speed, timing, directions[i], dof_indices(p.dofs)
+        ))
+    return np.stack(out)

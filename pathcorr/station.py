@@ -1,0 +1,161 @@
+"""The station: the IPC side of the cell, independent of any transport.
+
+The robot is the master (paper sec. 2); every request of the robot interface becomes one
+call here: training a point from elemental moves, collecting a measurement run, and
+answering correction requests from the last finished run. Profiles come from a
+:class:`SensorSource` (a real sensor driver, a file replay, or the simulator).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from estimation import EstimationSettings
+from pathcorr.cell import Cell
+from pathcorr.correction import CorrectionModel
+from pathcorr.errors import ProtocolError
+from pathcorr.features import extract
+from pathcorr.interface.errors import ErrorCode
+from pathcorr.noise import correction_covariances, feature_noise
+from pathcorr.pipeline import RunResult, process_run
+from pathcorr.training import PointTraining, train_from_samples
+
+
+class SensorSource(Protocol):
+    """Where profiles come from: ``(n, 2)`` [y, z] m in the sensor frame, NaN rows missing."""
+
+    def training_profile(self, point: int, offset: np.ndarray) -> np.ndarray:
+        """The profile triggered at correction point ``point`` displaced by ``offset`` (6,)."""
+
+    def run_profiles(self, triggers: np.ndarray) -> np.ndarray:
+        """The profiles (N, n, 2) of a finished measurement run, by trigger counter (N,)."""
+
+
+def _error(code: ErrorCode, message: str) -> ProtocolError:
+    return ProtocolError(message, code=int(code))
+
+
+@dataclass
+class _Collecting:
+    """A training or run being collected (mutable while it lasts)."""
+
+    point: int = -1
+    workobject: str = ""
+    offsets: list[np.ndarray] = field(default_factory=list)
+    values: list[np.ndarray] = field(default_factory=list)
+    reported: dict[int, np.ndarray] = field(default_factory=dict)
+    triggers: dict[int, int] = field(default_factory=dict)
+
+
+class Station:
+    """Trainings, runs and corrections of one cell, shared by all robot sessions.
+
+    Point numbers are 0-based indices into the measurement program here (the protocol's
+    1-based numbers are converted at the server). Errors are :class:`ProtocolError` with
+    the protocol's error code, so the server can answer them as they are.
+    """
+
+    def __init__(self, cell: Cell, sensor: SensorSource, settings: EstimationSettings | None = None) -> None:
+        self.cell = cell
+        self.sensor = sensor
+        self.settings = settings or EstimationSettings()
+        self.trainings: list[PointTraining | None] = [None] * len(cell.measurement.points)
+        self.runs: list[RunResult] = []
+        self._training: _Collecting | None = None
+        self._run: _Collecting | None = None
+        self._models: tuple[CorrectionModel, np.ndarray] | None = None
+        # The sensor's feature noise, characterised once from the cell's sensor figures.
+        self.feature_noise = feature_noise(cell, np.random.default_rng(cell.simulation.seed))
+
+    def _point(self, point: int) -> int:
+        n = len(self.cell.measurement.points)
+        if not 0 <= point < n:
+            raise _error(ErrorCode.UNKNOWN_POINT, f"point index {point} outside 0..{n - 1}")
+        return point
+
+    def point_index(self, name: str) -> int:
+        """Index of the correction point called ``name``."""
+        names = [p.name for p in self.cell.measurement.points]
+        if name not in names:
+            raise _error(ErrorCode.UNKNOWN_POINT, f"unknown correction point {name!r}")
+        return names.index(name)
+
+    def train_begin(self, point: int) -> None:
+        """Start training ``point``: the samples that follow belong to it."""
+        self._training = _Collecting(point=self._point(point))
+
+    def measure_at(self, offset: np.ndarray) -> np.ndarray:
+        """One training sample at ``offset`` (6,) m/rad, training frame; returns its features."""
+        if self._training is None:
+            raise _error(ErrorCode.OUT_OF_ORDER, "MEASURE_AT outside a training")
+        i = self._training.point
+        kind = self.cell.workobject.feature(self.cell.measurement.points[i].feature).section.kind
+        values = extract(self.sensor.training_profile(i, offset), kind).values
+        self._training.offsets.append(np.asarray(offset, dtype=float))
+        self._training.values.append(values)
+        return values
+
+    def train_end(self) -> PointTraining:
+        """Fit S and J from the samples (paper sec. 3) and keep the training of the point."""
+        if self._training is None:
+            raise _error(ErrorCode.OUT_OF_ORDER, "TRAIN_END outside a training")
+        t, self._training = self._training, None
+        point = self.cell.measurement.points[t.point]
+        sigma = np.sqrt(np.diagonal(self.feature_noise[t.point]))
+        training = train_from_samples(np.array(t.offsets), np.array(t.values), point.dofs,
+                                      value_sigma=sigma)
+        self.trainings[t.point] = training
+        self._models = None
+        return training
+
+    def _correction_models(self) -> tuple[CorrectionModel, np.ndarray]:
+        """The stacked trainings and the per-point noise, built once per training set."""
+        if self._models is None:
+            trainings = tuple(t for t in self.trainings if t is not None)
+            self._models = (CorrectionModel.from_trainings(trainings),
+                            correction_covariances(self.cell, trainings, self.feature_noise))
+        return self._models
+
+    def run_begin(self, workobject: str) -> int:
+        """Start a measurement run of work object ``workobject``; returns the run id."""
+        points = self.cell.measurement.points
+        missing = [p.name for p, t in zip(points, self.trainings, strict=True) if t is None]
+        if missing:
+            raise _error(ErrorCode.OUT_OF_ORDER, f"points not trained yet: {', '.join(missing[:8])}")
+        self._run = _Collecting(workobject=workobject)
+        return len(self.runs) + 1
+
+    def measure_point(self, point: int, T_wobj_tcp_reported: np.ndarray, trigger: int) -> None:
+        """The robot passed ``point`` and reported its pose (4, 4) at trigger ``trigger``."""
+        if self._run is None:
+            raise _error(ErrorCode.OUT_OF_ORDER, "MEASURE_POINT outside a measurement run")
+        i = self._point(point)
+        self._run.reported[i] = np.asarray(T_wobj_tcp_reported, dtype=float)
+        self._run.triggers[i] = int(trigger)
+
+    def run_end(self) -> RunResult:
+        """Finish the run: profiles from the sensor, then the whole correction pipeline."""
+        if self._run is None:
+            raise _error(ErrorCode.OUT_OF_ORDER, "RUN_END outside a measurement run")
+        run, self._run = self._run, None
+        points = self.cell.measurement.points
+        missing = [p.name for i, p in enumerate(points) if i not in run.reported]
+        if missing:
+            raise _error(ErrorCode.OUT_OF_ORDER, f"run ended without points {', '.join(missing[:8])}")
+        triggers = np.array([run.triggers[i] for i in range(len(points))])
+        profiles = self.sensor.run_profiles(triggers)
+        reported = np.stack([run.reported[i] for i in range(len(points))])
+        model, cov = self._correction_models()
+        result = process_run(self.cell, model, cov, profiles, reported, run_id=len(self.runs) + 1,
+                             workobject=run.workobject, settings=self.settings)
+        self.runs.append(result)
+        return result
+
+    def last_run(self) -> RunResult:
+        """The last finished run; NO_RUN error if there is none."""
+        if not self.runs:
+            raise _error(ErrorCode.NO_RUN, "no finished measurement run yet")
+        return self.runs[-1]

@@ -1,0 +1,126 @@
+"""Model pieces against independent truths: geometry, finite differences, the dense OU kernel."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from estimation import EstimationProblem
+from estimation.model import pose_correction, pose_correction_jacobian, theta_from_pose
+from estimation.prior import bridge, build_chain, chain_rows, ou_correlation
+from estimation.robust import robust_weights
+from estimation.synthetic import make_layout
+from pathcorr.geometry import apply_correction, correction_pose, make_pose
+
+small = st.floats(-0.3, 0.3, allow_nan=False)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(small, min_size=6, max_size=6))
+def test_pose_correction_is_what_the_pose_does_to_a_point(theta):
+    theta = np.asarray(theta)
+    theta[:3] *= 0.01
+    T = correction_pose(theta)
+    p = np.random.default_rng(0).uniform(-1.0, 1.0, (5, 3))
+    c = pose_correction(theta, p)
+    for i in range(5):
+        T_wobj_point = make_pose(t=p[i])
+        np.testing.assert_allclose(apply_correction(T_wobj_point, c[i]), T @ T_wobj_point,
+                                   atol=1e-14)
+    np.testing.assert_allclose(theta_from_pose(T), theta, atol=1e-14)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(small, min_size=6, max_size=6))
+def test_jacobian_matches_central_differences(theta):
+    theta = np.asarray(theta)
+    p = np.random.default_rng(1).uniform(-1.0, 1.0, (4, 3))
+    J = pose_correction_jacobian(theta, p)
+    h = 1e-6
+    for j in range(6):
+        e = np.zeros(6)
+        e[j] = h
+        fd = (pose_correction(theta + e, p) - pose_correction(theta - e, p)) / (2 * h)
+        np.testing.assert_allclose(J[:, :, j], fd, atol=1e-8)
+
+
+def chain_precision(problem):
+    """Dense prior precision of all deviations (point order) assembled from the chain rows."""
+    n = problem.n_points
+    chain = build_chain(problem)
+    rows = chain_rows(problem, chain)
+    point = chain.order  # key -> point index
+    info = np.zeros((6 * n, 6 * n))
+
+    def add(keys, blocks):
+        cols = np.concatenate([6 * point[k] + np.arange(6) for k in keys])
+        A = np.hstack(blocks)
+        info[np.ix_(cols, cols)] += A.T @ A
+
+    for k in rows.first:
+        add([k], [rows.A_first])
+    for i, j, Ai, Aj in zip(rows.src, rows.dst, rows.A_src, rows.A_dst, strict=True):
+        add([i, j], [Ai, Aj])
+    return info
+
+
+def irregular_problem():
+    """Two features, irregular spacing, points in shuffled order."""
+    layout = make_layout(30, n_features=2, correlation_length=0.25)
+    rng = np.random.default_rng(3)
+    perm = rng.permutation(30)
+    arclength = layout.arclength + rng.uniform(0.0, 0.02, 30)
+    return EstimationProblem(
+        p_wobj=layout.p_wobj[perm], feature=layout.feature[perm], arclength=arclength[perm],
+        dof_mask=layout.dof_mask[perm], dx=np.zeros((30, 6)), valid=np.ones(30, dtype=bool),
+        cov=layout.cov[perm], placement_sigma=layout.placement_sigma,
+        deviation_sigma=np.r_[1e-4, 2e-4, 3e-4, 1e-3, 2e-3, 3e-3], correlation_length=0.25)
+
+
+def test_chain_prior_is_exactly_the_ou_kernel():
+    problem = irregular_problem()
+    info = chain_precision(problem)
+    cov = np.zeros_like(info)
+    for f in (0, 1):
+        idx = np.flatnonzero(problem.feature == f)
+        kernel = ou_correlation(problem.arclength[idx], problem.arclength[idx], 0.25)
+        for c in range(6):
+            cols = 6 * idx + c
+            cov[np.ix_(cols, cols)] = kernel * problem.deviation_sigma[c] ** 2
+    np.testing.assert_allclose(info @ cov, np.eye(info.shape[0]), atol=1e-9)
+
+
+def test_bridge_is_the_dense_gaussian_conditional():
+    problem = irregular_problem()
+    chain = build_chain(problem)
+    idx = np.flatnonzero(problem.feature == 1)
+    s = problem.arclength[idx]
+    queries = np.r_[s.min() - 0.1, 0.5 * (s[2] + s[3]), s[4], s.max() + 0.05, s[7] + 1e-4]
+    br = bridge(problem, chain, np.ones(queries.size, dtype=int), queries)
+    kernel = ou_correlation(s, s, 0.25)
+    for q, s_q in enumerate(queries):
+        k_qs = ou_correlation(np.array([s_q]), s, 0.25)[0]
+        gain = np.linalg.solve(kernel, k_qs)  # conditional mean weights on all points
+        expected = np.zeros(problem.n_points)
+        expected[idx] = gain
+        got = np.zeros(problem.n_points)
+        if br.left[q] >= 0:
+            got[br.left[q]] += br.k_left[q]
+        if br.right[q] >= 0:
+            got[br.right[q]] += br.k_right[q]
+        np.testing.assert_allclose(got, expected, atol=1e-10)
+        np.testing.assert_allclose(br.q[q], 1.0 - k_qs @ gain, atol=1e-10)
+    empty = bridge(problem, chain, np.array([5]), np.array([0.3]))
+    assert empty.left[0] == -1 and empty.right[0] == -1 and empty.q[0] == 1.0
+
+
+@pytest.mark.parametrize("loss", ["huber", "cauchy"])
+def test_robust_weight_is_the_loss_derivative_over_r(loss):
+    k = 2.0
+    rho = {"huber": lambda r: np.where(r <= k, 0.5 * r**2, k * r - 0.5 * k**2),
+           "cauchy": lambda r: 0.5 * k**2 * np.log1p((r / k) ** 2)}[loss]
+    r = np.linspace(0.1, 10.0, 50)
+    h = 1e-6
+    derivative = (rho(r + h) - rho(r - h)) / (2 * h)
+    np.testing.assert_allclose(robust_weights(r, loss, k), derivative / r, rtol=1e-6)
+    assert np.all(robust_weights(r, "none", k) == 1.0)
