@@ -100,6 +100,9 @@ class Estimate:
                                    arclength, p_wobj)
 
 
+OUTLIER_WEIGHT = 1e-6
+"""Robust weight of a point whose predictive residual exceeds the outlier threshold."""
+
 RELINEARISE = 1.0
 """Linearisation error (whitened, max over points) beyond which the measurement rows are
 relinearised and refactorised instead of taking simplified Gauss-Newton steps."""
@@ -120,6 +123,36 @@ def _simplified_step(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np
     g_dev[meas.index] = g_meas
     step_theta, step_dev = graph.information_solve(solution.bayes_net, chain, g_theta, g_dev)
     return solution.theta - step_theta, solution.deviations - step_dev
+
+
+def predictive_norm(meas: Measurements, residual: np.ndarray, weights: np.ndarray,
+                    cov: np.ndarray) -> np.ndarray:
+    """Leave-one-out (predictive) residual norm (M,) of each measured point.
+
+    A point whose measurement is precise compared to its priors pins its own estimate, so
+    its posterior residual stays small even when the measurement is wrong. The statistic
+    that sees it compares the measurement with what all *other* points predict: with the
+    point's hat block ``M = w W C W^T`` (``C`` its posterior covariance, ``w`` its robust
+    weight), the predictive residual ``e = (I - M)^-1 sqrt(w) r / sqrt(w)`` has covariance
+    ``V = I + M (I - M)^-1 / w`` (unit whitened noise) and the norm is ``sqrt(e^T V^-1 e)``;
+    for ``w = 1`` it is ``sqrt(r^T (I - M)^-1 r)``. Unused rows of ``W`` stay 0 throughout.
+    """
+    w = weights[:, None, None]
+    W = meas.W
+    M = w * (W @ cov[meas.index] @ np.swapaxes(W, -1, -2))
+    eye = np.eye(6)
+    A = eye - M
+    e = np.linalg.solve(A, residual[..., None])[..., 0]
+    V = eye + np.linalg.solve(np.swapaxes(A, -1, -2), np.swapaxes(M, -1, -2)).swapaxes(-1, -2) / w
+    return np.sqrt(np.maximum(np.einsum("mi,mi->m", e, np.linalg.solve(V, e[..., None])[..., 0]), 0.0))
+
+
+def _covariance(solution: graph.GraphSolution, chain: Chain, n: int, theta_lin: np.ndarray,
+                p_wobj: np.ndarray) -> tuple[JointBlocks, np.ndarray]:
+    """Joint blocks and per-point correction covariances (N, 6, 6) of one factorisation."""
+    joint = joint_blocks(square_root_blocks(solution.bayes_net, n), chain)
+    return joint, correction_covariance(pose_correction_jacobian(theta_lin, p_wobj), joint.T,
+                                        joint.dT, joint.dd)
 
 
 def estimate(problem: EstimationProblem, settings: EstimationSettings | None = None,
@@ -160,12 +193,14 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
     theta, deviations = solution.theta, solution.deviations
     previous = None  # whitened residual before the last simplified step
     iteration, converged = 1, False
+    covariance = None  # (solution, joint, cov) of the current factorisation
+    rejected = np.zeros(meas.index.size, dtype=bool)
     while True:
         corrections = pose_correction(theta, problem.p_wobj) + deviations
         residual = whitened_residual(meas, corrections)
-        norm = np.linalg.norm(residual, axis=1)
-        new_weights = robust_weights(norm, settings.robust, settings.robust_k)
-        reweight = np.flatnonzero(np.abs(new_weights - weights) >= tol)
+        if covariance is None or covariance[0] is not solution:
+            covariance = (solution, *_covariance(solution, chain, n, theta_lin, problem.p_wobj))
+        norm = predictive_norm(meas, residual, weights, covariance[2])
         mismatch = np.abs(linearisation_error(meas, problem.p_wobj, theta_lin, theta)).max(
             initial=0.0)
         # Contraction of the simplified steps: the Jacobian depends on the rotation only and
@@ -173,7 +208,21 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
         next_step = np.inf if previous is None else (
             2.0 * np.linalg.norm(theta[3:] - theta_lin[3:])
             * np.abs(residual - previous).max(initial=0.0))
-        if reweight.size == 0 and (mismatch < tol or next_step < tol):
+        consistent = mismatch < tol or next_step < tol
+        new_weights = robust_weights(norm, settings.robust, settings.robust_k)
+        if settings.robust != "none":
+            # Weights only decrease: neighbours' predictive norms depend on each other's
+            # weights, and a monotone sequence cannot oscillate between two states. Once the
+            # iterate is consistent (no further step needed), the worst point beyond
+            # the outlier threshold loses its vote for good (its factor stays, weighted
+            # OUTLIER_WEIGHT); one per solve, so that an outlier's neighbours, swamped
+            # before it is out, are judged again without it.
+            candidates = np.flatnonzero((norm > settings.outlier_threshold) & ~rejected)
+            if candidates.size and consistent:
+                rejected[candidates[np.argmax(norm[candidates])]] = True
+            new_weights = np.where(rejected, OUTLIER_WEIGHT, np.minimum(new_weights, weights))
+        reweight = np.flatnonzero(np.abs(new_weights - weights) >= tol)
+        if reweight.size == 0 and consistent:
             converged = True
             break
         if iteration == settings.max_iterations:
@@ -199,9 +248,9 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
         theta, deviations = solution.theta, solution.deviations
         previous = None
 
-    joint = joint_blocks(square_root_blocks(solution.bayes_net, n), chain)
-    cov = correction_covariance(pose_correction_jacobian(theta_lin, problem.p_wobj), joint.T,
-                                joint.dT, joint.dd)
+    if covariance is None or covariance[0] is not solution:
+        covariance = (solution, *_covariance(solution, chain, n, theta_lin, problem.p_wobj))
+    _, joint, cov = covariance
     residual_norm = np.full(n, np.nan)
     residual_norm[meas.index] = norm
     used_weights = np.full(n, np.nan)

@@ -199,8 +199,9 @@ class EstimationSettings:
         robust: loss on each point's whitened residual norm: "none" (Gaussian), "huber"
             or "cauchy" (iteratively reweighted least squares, one weight per point).
         robust_k: loss threshold in whitened units (sigmas of the residual norm).
-        outlier_threshold: whitened residual norm above which a measured point is reported
-            as an outlier (e.g. sqrt of a chi-square quantile: 4.0 ~ 99.9 % for 3 DOFs).
+        outlier_threshold: predictive (leave-one-out) whitened residual norm above which a
+            measured point is an outlier and loses its vote; the norm is chi-distributed with
+            the point's DOFs: 4.5 ~ 99.95 % for 3 DOFs, 99.996 % for 2.
         max_iterations: GTSAM calls at most (eliminations and simplified Gauss-Newton
             steps, see :func:`estimation.estimate`).
         tol: convergence tolerance in whitened units (measurement sigmas): iteration stops
@@ -210,7 +211,7 @@ class EstimationSettings:
 
     robust: str = "huber"
     robust_k: float = 3.0
-    outlier_threshold: float = 4.0
+    outlier_threshold: float = 4.5
     max_iterations: int = 20
     tol: float = 1e-2
 

@@ -14,10 +14,10 @@ import numpy as np
 from pathcorr.cell import Cell
 from pathcorr.geometry import dof_indices
 from pathcorr.pipeline import RunResult
+from pathcorr.simulation.controller import measure, train_station
 from pathcorr.simulation.runs import RawRun, RunTruth, run_truth
 from pathcorr.simulation.sensor_source import SimulatedSensor
-from pathcorr.station import Station
-from pathcorr.training import PointTraining, training_offsets
+from pathcorr.training import PointTraining
 
 NONLINEAR_POSITION = 1e-4
 """Linearity residual (m) of a position feature above which a training is flagged nonlinear."""
@@ -128,16 +128,8 @@ def run_job(cell: Cell, seed: int | None = None, mode: str = "flyby") -> JobResu
     """
     seed = cell.simulation.seed if seed is None else seed
     sensor = SimulatedSensor(cell, seed, mode=mode)
-    station = Station(cell, sensor)
-    for i, p in enumerate(cell.measurement.points):
-        station.train_begin(i)
-        for offset in training_offsets(p.dofs, dict(zip(p.dofs, p.steps, strict=True))):
-            station.measure_at(offset)
-        station.train_end()
-    station.run_begin("simulated")
-    for i, T in enumerate(sensor.plan.reported):
-        station.measure_point(i, T, trigger=i + 1)
-    result = station.run_end()
+    station = train_station(cell, sensor)
+    result = measure(station, sensor, "simulated")
     plan = sensor.plan
     raw = RawRun(result.profiles, result.T_wobj_tcp_reported, plan.trigger_time, plan.motion_time)
     trainings = tuple(t for t in station.trainings if t is not None)

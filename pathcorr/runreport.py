@@ -60,8 +60,7 @@ def summary_table(result: JobResult) -> str:
         table(["method", "RMS [mm]", "max [mm]", "RMS [deg]", "max [deg]", "points"], rows),
         f"joint estimate: predicted RMS {result.joint_predicted_rms * 1e3:.3f} mm "
         f"(observed {result.scores()['joint'].rms_translation * 1e3:.3f} mm), "
-        f"{int(est.outlier.sum())} outliers, {est.iterations} iterations, "
-        f"{est.solve_time * 1e3:.1f} ms",
+        f"{int(est.outlier.sum())} outliers, {est.iterations} iterations",
         "work-object pose correction: " + _trained(est.theta, ("x", "y", "z", "rx", "ry", "rz"))
         + " [mm|deg] +- " + _trained(np.sqrt(np.diag(est.T_cov)), ("x", "y", "z", "rx", "ry", "rz")),
     ])

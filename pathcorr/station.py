@@ -111,7 +111,7 @@ class Station:
         self._models = None
         return training
 
-    def _correction_models(self) -> tuple[CorrectionModel, np.ndarray]:
+    def correction_models(self) -> tuple[CorrectionModel, np.ndarray]:
         """The stacked trainings and the per-point noise, built once per training set."""
         if self._models is None:
             trainings = tuple(t for t in self.trainings if t is not None)
@@ -148,7 +148,7 @@ class Station:
         triggers = np.array([run.triggers[i] for i in range(len(points))])
         profiles = self.sensor.run_profiles(triggers)
         reported = np.stack([run.reported[i] for i in range(len(points))])
-        model, cov = self._correction_models()
+        model, cov = self.correction_models()
         result = process_run(self.cell, model, cov, profiles, reported, run_id=len(self.runs) + 1,
                              workobject=run.workobject, settings=self.settings)
         self.runs.append(result)
