@@ -80,7 +80,15 @@ def extract_features(cell: Cell, profiles: np.ndarray) -> Features:
 def correct_run(cell: Cell, model: CorrectionModel, profiles: np.ndarray,
                 T_wobj_tcp_reported: np.ndarray) -> PointCorrections:
     """Corrections of one run from its profiles (N, n, 2) and reported TCP poses (N, 4, 4)."""
-    features = extract_features(cell, profiles)
+    return correct_features(cell, model, extract_features(cell, profiles), T_wobj_tcp_reported)
+
+
+def correct_features(cell: Cell, model: CorrectionModel, features: Features,
+                     T_wobj_tcp_reported: np.ndarray) -> PointCorrections:
+    """Corrections of one run from its features and reported TCP poses (N, 4, 4).
+
+    The entry point of batch recomputation: archived features, a new training (``model``).
+    """
     points = cell.measurement.points
     R = np.stack([p.R_wobj_train for p in points])
     offsets = np.stack([
@@ -145,20 +153,24 @@ def process_run(
     cell: Cell,
     model: CorrectionModel,
     cov: np.ndarray,
-    profiles: np.ndarray,
+    profiles: np.ndarray | None,
     T_wobj_tcp_reported: np.ndarray,
     run_id: int,
     workobject: str,
     settings: EstimationSettings | None = None,
     distribute: Callable[[Estimate], dict] | None = None,
+    features: Features | None = None,
 ) -> RunResult:
     """The whole pipeline on one run: features, eq. 8, joint estimate, per-robot tables.
 
     ``model`` and ``cov`` (N, 6, 6; :func:`pathcorr.noise.correction_covariances`) come from
     the trainings; ``distribute`` turns the estimate into the per-program tables (the
-    planner; none without application programs).
+    planner; none without application programs). Give ``features`` instead of ``profiles``
+    to start from already extracted features (batch recomputation).
     """
-    corrections = correct_run(cell, model, profiles, T_wobj_tcp_reported)
+    if features is None:
+        features = extract_features(cell, profiles)
+    corrections = correct_features(cell, model, features, T_wobj_tcp_reported)
     est = estimate(estimation_problem(cell, corrections, cov),
                    settings or EstimationSettings())
     tables = distribute(est) if distribute is not None else {}

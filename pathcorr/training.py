@@ -164,6 +164,8 @@ class PointTraining:
         linearity_residual: (m,) max abs deviation of the samples from the fitted lines.
         steps: (k,) largest elemental move per DOF, m or rad.
         samples: the raw samples the fit was made from.
+        value_sigma: (m,) the feature-value noise J was weighted by, or None (plain S+);
+            with the samples it reproduces J exactly.
     """
 
     dofs: tuple[str, ...]
@@ -178,6 +180,7 @@ class PointTraining:
     linearity_residual: np.ndarray
     steps: np.ndarray
     samples: TrainingSamples
+    value_sigma: np.ndarray | None = None
 
     @property
     def is_ill_posed(self) -> bool:
@@ -306,6 +309,7 @@ def train_from_samples(
         linearity_residual=_readonly(residual),
         steps=_readonly(steps),
         samples=TrainingSamples(offsets=_readonly(offsets), values=_readonly(values)),
+        value_sigma=None if value_sigma is None else _readonly(np.asarray(value_sigma, dtype=float)),
     )
 
 
