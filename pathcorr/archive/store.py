@@ -1,0 +1,436 @@
+"""The generic zarr (format v3) layer of the archive: write-once nodes with a completion record.
+
+A *node* is one zarr group: named arrays (one chunk each) and JSON attributes. A node is
+written once and never changed afterwards (docs/archive.md):
+
+1. *claim*: the group's ``zarr.json`` is created exclusively, carrying a random writer token
+   that is read back, so two writers can never both own one node;
+2. the arrays' metadata, then their chunks, are written (concurrently);
+3. child nodes, each complete on its own, are written;
+4. *complete*: the group's ``zarr.json`` is replaced in one write by one that also holds the
+   completion record ``pathcorr_complete``: per array its shape, dtype and CRC-32.
+
+Until step 4 the node is *incomplete*: listed as such, never read as data. Reading checks
+every array against the completion record, so a missing or corrupt chunk is found. Every
+failure of zarr, JSON or the storage surfaces as :class:`ArchiveError` naming the archive,
+the node and the array.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import re
+import uuid
+import zlib
+from collections.abc import Collection, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr.api.asynchronous as za
+from zarr.abc.store import Store
+from zarr.codecs import BloscCodec
+from zarr.core.buffer import Buffer, default_buffer_prototype
+from zarr.core.metadata.v3 import ArrayV3Metadata
+from zarr.core.sync import sync
+from zarr.storage import FsspecStore, LocalStore
+
+from pathcorr.errors import ArchiveError, unknown_choice
+
+FORMAT_ATTR = "pathcorr_archive_format"
+"""Root attribute holding the version of pathcorr's archive layout."""
+FORMAT_VERSION = 1
+"""The layout version this code writes and reads."""
+COMPLETE_ATTR = "pathcorr_complete"
+"""Group attribute written last: the completion record ``{"arrays": {name: spec}}``."""
+WRITER_ATTR = "pathcorr_writer"
+"""Group attribute: the random token of the writer that claimed the node."""
+RESERVED_PREFIX = "pathcorr_"
+"""Attribute keys with this prefix belong to the store, not to records."""
+COMPRESS_MIN_BYTES = 64 * 1024
+"""Arrays at least this large are compressed (blosc lz4 + byte shuffle); smaller ones raw."""
+
+COMPLETE, INCOMPLETE, DAMAGED = "complete", "incomplete", "damaged"
+"""The states of a node."""
+
+NAME_RULE = "1-128 letters, digits, '_', '.' or '-', starting with a letter or digit"
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
+_PARTIAL = ".partial"  # suffix of LocalStore's temporary files (left behind by a killed writer)
+_ERRORS = (OSError, ValueError, KeyError, TypeError, IndexError, RuntimeError)
+"""What zarr, numcodecs, json and the stores raise on bad data (wrapped into ArchiveError)."""
+_CONCURRENCY = 64
+
+
+@dataclass(frozen=True, eq=False)
+class Node:
+    """What one archive group holds: named arrays and JSON attributes.
+
+    ``arrays``: numbers or booleans of any shape (strings belong in ``attrs``). ``attrs``:
+    plain JSON; they are read back as JSON types (tuples come back as lists). Keys starting
+    with :data:`RESERVED_PREFIX` are the store's.
+    """
+
+    arrays: Mapping[str, np.ndarray] = field(default_factory=dict)
+    attrs: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Head:
+    """A node as its group metadata alone describes it.
+
+    ``status`` is :data:`COMPLETE`, :data:`INCOMPLETE` (its writer has not finished or was
+    killed) or :data:`DAMAGED` (``problem`` says why). ``arrays`` maps each array name of a
+    complete node to its completion record ``{"shape", "dtype", "crc32"}``.
+    """
+
+    path: str
+    status: str
+    attrs: Mapping[str, Any]
+    arrays: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    problem: str = ""
+
+    @property
+    def name(self) -> str:
+        """The last segment of the node's path."""
+        return self.path.rsplit("/", 1)[-1]
+
+
+class _NodeExists(ArchiveError):
+    """A node to be written exists already (nothing archived is ever overwritten)."""
+
+
+def check_name(name: object, what: str) -> str:
+    """``name`` if it is a valid node or array name; otherwise :class:`ArchiveError`."""
+    if not isinstance(name, str) or not _NAME.fullmatch(name) or name.endswith(_PARTIAL):
+        raise ArchiveError(f"{what} {name!r} is not a valid archive name: {NAME_RULE}")
+    return name
+
+
+def jsonable(value: Any, what: str) -> Any:
+    """``value`` as plain JSON (what reading it back gives); :class:`ArchiveError` if it is not."""
+    try:
+        return json.loads(json.dumps(value, allow_nan=False))
+    except (TypeError, ValueError) as exc:
+        raise ArchiveError(
+            f"{what} is not plain JSON ({exc}); use str, int, finite float, bool, None, lists and "
+            "dicts with str keys"
+        ) from exc
+
+
+def _crc(a: np.ndarray) -> int:
+    return zlib.crc32(a.tobytes())
+
+
+def _key(path: str) -> str:
+    return f"{path}/zarr.json" if path else "zarr.json"
+
+
+def _group_doc(attrs: Mapping[str, Any]) -> Buffer:
+    doc = {"zarr_format": 3, "node_type": "group", "attributes": dict(attrs)}
+    return default_buffer_prototype().buffer.from_bytes(json.dumps(doc, allow_nan=False).encode())
+
+
+def _prepare(path: str, name: str, a: object) -> np.ndarray:
+    """A C-ordered little-endian copy-free view of a storable array (numbers or booleans)."""
+    a = np.asarray(a)
+    if a.dtype.kind not in "biuf":
+        raise ArchiveError(
+            f"{path}: array {name!r} has dtype {a.dtype}; archive arrays hold numbers or booleans "
+            "(strings belong in the attributes)"
+        )
+    return a.astype(a.dtype.newbyteorder("<"), order="C", copy=False)
+
+
+def _array_metadata(a: np.ndarray) -> ArrayV3Metadata:
+    """zarr v3 metadata of a one-chunk array; large arrays blosc-compressed."""
+    codecs: list[dict[str, Any]] = [{"name": "bytes", "configuration": {"endian": "little"}}]
+    if a.nbytes >= COMPRESS_MIN_BYTES:
+        codecs.append(BloscCodec(cname="lz4", clevel=5, shuffle="shuffle",
+                                 typesize=a.dtype.itemsize).to_dict())
+    fill = "NaN" if a.dtype.kind == "f" else (False if a.dtype.kind == "b" else 0)
+    return ArrayV3Metadata.from_dict({
+        "zarr_format": 3,
+        "node_type": "array",
+        "shape": list(a.shape),
+        "data_type": a.dtype.name,
+        "chunk_grid": {"name": "regular",
+                       "configuration": {"chunk_shape": [max(1, s) for s in a.shape]}},
+        "chunk_key_encoding": {"name": "default", "configuration": {"separator": "/"}},
+        "fill_value": fill,
+        "codecs": codecs,
+        "attributes": {},
+    })
+
+
+def _make_store(url: str | Path | Store, read_only: bool) -> tuple[Store, str]:
+    """A zarr store for a directory, a store URL (``memory://``, ``s3://``, ...) or a store."""
+    if isinstance(url, Store):
+        return url, str(url)
+    text = str(url)
+    if text.startswith("file://"):
+        return LocalStore(text.removeprefix("file://"), read_only=read_only), text
+    if "://" in text:
+        try:
+            return FsspecStore.from_url(text, read_only=read_only), text
+        except (*_ERRORS, ImportError) as exc:
+            raise ArchiveError(f"archive {text}: cannot open the store URL ({exc})") from exc
+    return LocalStore(text, read_only=read_only), text
+
+
+class ArchiveStore:
+    """An open archive: a zarr v3 store whose root group carries :data:`FORMAT_ATTR`.
+
+    Made by :func:`open_archive`. Paths are ``/``-separated node paths from the root, e.g.
+    ``runs/r0001``; ``url`` is the archive's path or URL, ``label`` (``"archive <url>"``)
+    starts every error message.
+    """
+
+    def __init__(self, store: Store, url: str, writable: bool) -> None:
+        self._store = store
+        self.url = url
+        self.label = f"archive {url}"
+        self.writable = writable
+
+    # ------------------------------------------------------------------ reading
+    def head(self, path: str) -> Head | None:
+        """The node at ``path`` from its metadata alone; ``None`` if there is nothing there."""
+        return sync(self._head(path))
+
+    def heads(self, parent: str) -> tuple[Head, ...]:
+        """Every child node of ``parent`` (sorted by name), each with its status."""
+        return sync(self._heads(parent))
+
+    def read_node(self, path: str, names: Iterable[str] | None = None,
+                  skip: Collection[str] = ()) -> Node:
+        """The complete node at ``path``: its arrays (all, or ``names``; minus ``skip``), attrs."""
+        return sync(self._read(path, names, skip))
+
+    def read_nodes(self, paths: Iterable[str], names: Iterable[str] | None = None,
+                   skip: Collection[str] = ()) -> list[Node]:
+        """:meth:`read_node` of many nodes, read concurrently; in the order of ``paths``."""
+        names = None if names is None else tuple(names)
+
+        async def gather() -> list[Node]:
+            limit = asyncio.Semaphore(_CONCURRENCY)
+
+            async def one(path: str) -> Node:
+                async with limit:
+                    return await self._read(path, names, skip)
+
+            return list(await asyncio.gather(*(one(p) for p in paths)))
+
+        return sync(gather())
+
+    async def _read_doc(self, path: str) -> dict[str, Any] | None:
+        buf = await self._store.get(_key(path), prototype=default_buffer_prototype())
+        if buf is None:
+            return None
+        doc = json.loads(buf.to_bytes())
+        if not (isinstance(doc, dict) and doc.get("zarr_format") == 3
+                and doc.get("node_type") == "group" and isinstance(doc.get("attributes", {}), dict)):
+            raise ValueError("not a zarr v3 group document")
+        return doc
+
+    async def _entries(self, path: str) -> list[str]:
+        """Names directly under ``path`` (no metadata documents, no temporary files)."""
+        try:
+            return [n async for n in self._store.list_dir(path)
+                    if n != "zarr.json" and not n.endswith(_PARTIAL)]
+        except FileNotFoundError:
+            return []
+        except _ERRORS as exc:
+            raise ArchiveError(f"{self.label}: cannot list {path or 'the root'} ({exc})") from exc
+
+    async def _head(self, path: str) -> Head | None:
+        try:
+            doc = await self._read_doc(path)
+        except _ERRORS as exc:
+            return Head(path, DAMAGED, {}, problem=f"its metadata zarr.json is unreadable ({exc})")
+        if doc is None:
+            if await self._entries(path):
+                return Head(path, DAMAGED, {}, problem="its metadata zarr.json is missing")
+            return None  # nothing there, or only a killed writer's temporary file
+        attrs = doc.get("attributes", {})
+        user = {k: v for k, v in attrs.items() if not k.startswith(RESERVED_PREFIX)}
+        if COMPLETE_ATTR not in attrs:
+            return Head(path, INCOMPLETE, user, problem="its writer did not finish")
+        record = attrs[COMPLETE_ATTR]
+        arrays = record.get("arrays") if isinstance(record, dict) else None
+        if not (isinstance(arrays, dict) and all(
+                isinstance(s, dict) and {"shape", "dtype", "crc32"} <= s.keys() for s in arrays.values())):
+            return Head(path, DAMAGED, user, problem="its completion record is malformed")
+        return Head(path, COMPLETE, user, arrays)
+
+    async def _heads(self, parent: str) -> tuple[Head, ...]:
+        names = sorted(set(await self._entries(parent)))
+        heads = await asyncio.gather(*(self._head(f"{parent}/{n}") for n in names))
+        return tuple(h or Head(f"{parent}/{n}", INCOMPLETE, {}, problem="its writer did not finish")
+                     for n, h in zip(names, heads, strict=True))
+
+    def complete_head(self, head: Head | None, path: str) -> Head:
+        """``head`` if it is complete; otherwise the :class:`ArchiveError` that says why not."""
+        if head is None:
+            raise ArchiveError(f"{self.label}: {path} does not exist")
+        if head.status == INCOMPLETE:
+            raise ArchiveError(f"{self.label}: {path} is incomplete ({head.problem}); it is not part "
+                               "of the archive")
+        if head.status == DAMAGED:
+            raise ArchiveError(f"{self.label}: {path} is damaged: {head.problem}")
+        return head
+
+    async def _read(self, path: str, names: Iterable[str] | None, skip: Collection[str]) -> Node:
+        head = self.complete_head(await self._head(path), path)
+        selected = tuple(head.arrays) if names is None else tuple(names)
+        for name in selected:
+            if name not in head.arrays:
+                raise ArchiveError(f"{self.label}: {path}: "
+                                   + unknown_choice("array", name, tuple(head.arrays)))
+        selected = tuple(n for n in selected if n not in skip)
+        arrays = await asyncio.gather(*(self._read_array(path, n, head.arrays[n]) for n in selected))
+        return Node(dict(zip(selected, arrays, strict=True)), head.attrs)
+
+    async def _read_array(self, path: str, name: str, spec: Mapping[str, Any]) -> np.ndarray:
+        try:
+            arr = await za.open_array(store=self._store, path=f"{path}/{name}", mode="r", zarr_format=3)
+            a = np.asarray(await arr.getitem(...))
+        except _ERRORS as exc:
+            raise ArchiveError(f"{self.label}: {path}: array {name!r} is unreadable "
+                               f"({type(exc).__name__}: {exc})") from exc
+        if list(a.shape) != spec["shape"] or a.dtype.name != spec["dtype"] or _crc(a) != spec["crc32"]:
+            raise ArchiveError(f"{self.label}: {path}: array {name!r} is corrupt (its data do not "
+                               "match the completion record)")
+        return a
+
+    # ------------------------------------------------------------------ writing
+    def write_node(self, path: str, node: Node, children: Mapping[str, Node] | None = None) -> None:
+        """Write a new node at ``path`` and its ``children`` (paths relative to it), then complete it.
+
+        Raises :class:`ArchiveError` if anything exists at ``path`` already: archived data is
+        never overwritten. A failure midway leaves the node incomplete, never half-visible.
+        """
+        if not self.writable:
+            raise ArchiveError(f"{self.label}: the archive is open read-only; cannot write {path}")
+        for part in path.split("/"):
+            check_name(part, "node name")
+        parts = {"": self._validated(path, node)}
+        for rel, child in (children or {}).items():
+            for part in rel.split("/"):
+                check_name(part, f"{path}: child node name")
+            parts[rel] = self._validated(f"{path}/{rel}", child)
+        try:
+            sync(self._write(path, parts))
+        except _ERRORS as exc:
+            raise ArchiveError(f"{self.label}: {path}: writing failed, the node stays incomplete "
+                               f"({type(exc).__name__}: {exc})") from exc
+
+    def write_new_node(self, parent: str, prefix: str, node: Node, width: int = 4) -> str:
+        """Write ``node`` under ``parent`` with the next free name ``<prefix><n>``; return it."""
+        for _ in range(100):
+            taken = sync(self._entries(parent))
+            numbers = [int(n[len(prefix):]) for n in taken
+                       if n.startswith(prefix) and n[len(prefix):].isdigit()]
+            name = f"{prefix}{max(numbers, default=0) + 1:0{width}d}"
+            try:
+                self.write_node(f"{parent}/{name}", node)
+                return name
+            except _NodeExists:
+                continue  # another writer took this name meanwhile
+        raise ArchiveError(f"{self.label}: no free name {prefix}<n> under {parent} after 100 tries")
+
+    def _validated(self, path: str, node: Node) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        arrays = {check_name(n, f"{path}: array name"): _prepare(path, n, a) for n, a in node.arrays.items()}
+        reserved = [k for k in node.attrs if str(k).startswith(RESERVED_PREFIX)]
+        if reserved:
+            raise ArchiveError(f"{path}: attribute {reserved[0]!r} uses the reserved prefix "
+                               f"{RESERVED_PREFIX!r}")
+        return arrays, jsonable(dict(node.attrs), f"{path}: attributes")
+
+    async def _write(self, path: str, parts: dict[str, tuple[dict[str, np.ndarray], dict]]) -> None:
+        arrays, attrs = parts[""]
+        attrs = {**attrs, WRITER_ATTR: uuid.uuid4().hex}
+        await self._ensure_parents(path)
+        await self._claim(path, attrs)
+        if arrays:
+            nodes = {f"{path}/{n}": _array_metadata(a) for n, a in arrays.items()}
+            made = {k: v async for k, v in za.create_hierarchy(store=self._store, nodes=nodes)}
+            await asyncio.gather(*(
+                made[f"{path}/{n}"].with_config({"write_empty_chunks": True}).setitem(..., a)
+                for n, a in arrays.items()
+            ))
+        await asyncio.gather(*(self._write(f"{path}/{rel}", {"": part})
+                               for rel, part in parts.items() if rel))
+        record = {n: {"shape": list(a.shape), "dtype": a.dtype.name, "crc32": _crc(a)}
+                  for n, a in arrays.items()}
+        await self._store.set(_key(path), _group_doc({**attrs, COMPLETE_ATTR: {"arrays": record}}))
+
+    async def _ensure_parents(self, path: str) -> None:
+        segments = path.split("/")[:-1]
+        parents = ["/".join(segments[: i + 1]) for i in range(len(segments))]
+        missing = [p for p, doc in zip(parents, await asyncio.gather(*(
+            self._store.get(_key(p), prototype=default_buffer_prototype()) for p in parents)),
+            strict=True) if doc is None]
+        for p in missing:
+            try:
+                await self._store.set_if_not_exists(_key(p), _group_doc({}))
+            except FileExistsError:
+                pass  # another writer created it meanwhile: the same empty group
+
+    async def _claim(self, path: str, attrs: Mapping[str, Any]) -> None:
+        doc = _group_doc(attrs)
+        try:
+            await self._store.set_if_not_exists(_key(path), doc)
+        except FileExistsError:
+            pass  # checked below
+        got = await self._store.get(_key(path), prototype=default_buffer_prototype())
+        if got is None or got.to_bytes() != doc.to_bytes():
+            raise _NodeExists(f"{self.label}: {path} exists already; archived data is never "
+                              "overwritten")
+
+    async def _check_root(self, create: bool) -> None:
+        try:
+            doc = await self._read_doc("")
+        except FileNotFoundError as exc:  # a read-only LocalStore whose directory is missing
+            raise ArchiveError(f"{self.label}: no archive there ({exc})") from exc
+        except _ERRORS as exc:
+            raise ArchiveError(f"{self.label}: its root metadata zarr.json is unreadable "
+                               f"({exc})") from exc
+        if doc is None:
+            if await self._entries(""):
+                raise ArchiveError(f"{self.label}: no zarr.json at its root but not empty: damaged, or "
+                                   "not an archive" + ("; refusing to create one there" if create else ""))
+            if not create:
+                raise ArchiveError(f"{self.label}: no archive there (no zarr.json at its root)")
+            try:
+                await self._store.set_if_not_exists(_key(""), _group_doc({FORMAT_ATTR: FORMAT_VERSION}))
+            except FileExistsError:
+                pass  # created meanwhile by another writer: checked like any archive below
+            return await self._check_root(create=False)
+        version = doc.get("attributes", {}).get(FORMAT_ATTR)
+        if version is None:
+            raise ArchiveError(f"{self.label}: a zarr group but not a pathcorr archive (no "
+                               f"attribute {FORMAT_ATTR})")
+        if version != FORMAT_VERSION:
+            raise ArchiveError(f"{self.label}: unknown archive format version {version!r}; "
+                               f"this pathcorr reads version {FORMAT_VERSION}")
+
+
+ARCHIVE_MODES = ("r", "a")
+
+
+def open_archive(url: str | Path | Store, mode: str = "r") -> ArchiveStore:
+    """Open the archive at ``url``: a directory, a zarr store URL, or a zarr ``Store``.
+
+    ``mode`` ``"r"`` reads only; ``"a"`` also writes, creating the archive if there is none
+    (in a missing or empty location). The format version is checked either way.
+    """
+    if mode not in ARCHIVE_MODES:
+        raise ArchiveError(unknown_choice("archive mode", mode, ARCHIVE_MODES))
+    store, label = _make_store(url, read_only=mode == "r")
+    archive = ArchiveStore(store, label, writable=mode == "a")
+    try:
+        sync(archive._check_root(create=mode == "a"))
+    except _ERRORS as exc:
+        raise ArchiveError(f"{archive.label}: cannot open ({type(exc).__name__}: {exc})") from exc
+    return archive
