@@ -14,6 +14,7 @@ import numpy as np
 from pathcorr.cell import Cell
 from pathcorr.geometry import dof_indices
 from pathcorr.pipeline import RunResult
+from pathcorr.simulation.apply import applied_errors
 from pathcorr.simulation.controller import measure, train_station
 from pathcorr.simulation.runs import RawRun, RunTruth, run_truth
 from pathcorr.simulation.sensor_source import SimulatedSensor
@@ -60,6 +61,8 @@ class JobResult:
     raw: RawRun
     run: RunResult
     truth: RunTruth
+    applied: dict[str, np.ndarray]
+    """Per application program the translation error (M, 3) m of the applied corrections."""
 
     @property
     def corrections(self):
@@ -133,4 +136,7 @@ def run_job(cell: Cell, seed: int | None = None, mode: str = "flyby") -> JobResu
     plan = sensor.plan
     raw = RawRun(result.profiles, result.T_wobj_tcp_reported, plan.trigger_time, plan.motion_time)
     trainings = tuple(t for t in station.trainings if t is not None)
-    return JobResult(cell, seed, mode, trainings, raw, result, run_truth(cell, sensor.truth))
+    truth = run_truth(cell, sensor.truth)
+    applied = applied_errors(cell, sensor.truth, truth.applications, result.tables,
+                             np.random.default_rng([seed, 2]))
+    return JobResult(cell, seed, mode, trainings, raw, result, truth, applied)

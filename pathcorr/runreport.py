@@ -75,6 +75,30 @@ def training_lines(result: JobResult) -> list[str]:
     ]
 
 
+def _status_counts(table) -> str:
+    counts: dict[str, int] = {}
+    for r in table.rows:
+        counts[r.status] = counts.get(r.status, 0) + 1
+    return " ".join(f"{k} {v}" for k, v in sorted(counts.items()))
+
+
+def robot_table(result: JobResult) -> str:
+    """One row per application program: statuses, predicted 1-sigma and the applied error."""
+    rows = []
+    for program in result.cell.applications:
+        tab = result.run.tables[program.name]
+        err = np.linalg.norm(result.applied[program.name], axis=1)
+        err = err[np.isfinite(err)]
+        sigma = np.array([r.sigma for r in tab.rows if r.sigma > 0])
+        rms = (lambda v: float(np.sqrt(np.mean(v**2))) * 1e3 if len(v) else float("nan"))  # noqa: E731
+        rows.append([program.name, program.robot, tab.frame, tab.vendor, len(tab.rows),
+                     _status_counts(tab), rms(sigma), rms(err),
+                     float(err.max() * 1e3) if len(err) else float("nan"),
+                     result.cell.robot(program.robot).process_tolerance * 1e3])
+    return table(["program", "robot", "frame", "vendor", "points", "statuses",
+                  "1-sigma [mm]", "applied error RMS [mm]", "max [mm]", "tolerance [mm]"], rows)
+
+
 def run_text(result: JobResult) -> str:
     """The whole human-readable report of a job."""
     cell = result.cell
@@ -87,7 +111,12 @@ def run_text(result: JobResult) -> str:
     ]
     ill = training_lines(result)
     train = ["training: all points well-posed"] if not ill else ["training: ill-posed points:", *ill]
-    return "\n".join([*head, *train, "", point_table(result), "", summary_table(result)])
+    return "\n".join([
+        *head, *train, "", point_table(result), "", summary_table(result), "",
+        "application robots (1-sigma: predicted, largest axis, incl. the robot's accuracy; "
+        "applied error: 3-D, the robot's own errors included, against the simulator's truth)",
+        robot_table(result),
+    ])
 
 
 def _mm_deg(v: np.ndarray) -> list[float | None]:
@@ -102,10 +131,16 @@ def _score_json(s: Score) -> dict[str, float | int]:
     }
 
 
+def points_of(result: JobResult) -> tuple:
+    """The correction points of the job's cell."""
+    return result.cell.measurement.points
+
+
 def run_json(result: JobResult) -> dict:
     """The run as a JSON-ready dict (format :data:`RUN_JSON_FORMAT`, docs/run-json.md)."""
     c, truth = result.corrections, result.truth
     eq8_wobj = c.in_wobj(c.eq8)
+    joint = result.joint
     points = []
     for i, p in enumerate(result.cell.measurement.points):
         t = result.trainings[i]
@@ -121,7 +156,21 @@ def run_json(result: JobResult) -> dict:
             "eq8_wobj_mm_deg": _mm_deg(eq8_wobj[i]),
             "truth_mm_deg": _mm_deg(truth.trained[i]),
             "error_mm_deg": _mm_deg(c.eq8[i] - truth.trained[i]),
+            "joint_mm_deg": _mm_deg(joint[i]),
+            "joint_error_mm_deg": _mm_deg(joint[i] - truth.trained[i]),
+            "joint_sigma_mm": float(np.sqrt(result.joint_variance[i]) * 1e3),
         })
+    est = result.run.estimate
+    robots = {}
+    for program in result.cell.applications:
+        t = result.run.tables[program.name]
+        rows = t.vendor_rows()
+        for row, e, need in zip(rows, result.applied[program.name],
+                                result.truth.applications[program.name], strict=True):
+            row["truth_wobj_mm_deg"] = _mm_deg(need)
+            applied = np.all(np.isfinite(e))
+            row["applied_error_mm"] = float(np.linalg.norm(e) * 1e3) if applied else None
+        robots[program.name] = {"robot": t.robot, "frame": t.frame, "vendor": t.vendor, "rows": rows}
     return {
         "format": RUN_JSON_FORMAT,
         "software": f"pathcorr {__version__}",
@@ -132,4 +181,12 @@ def run_json(result: JobResult) -> dict:
         "motion_time_s": result.raw.motion_time,
         "points": points,
         "summary": {k: _score_json(s) for k, s in result.scores().items()},
+        "estimate": {
+            "placement_mm_deg": _mm_deg(est.theta),
+            "placement_sigma_mm_deg": _mm_deg(np.sqrt(np.diag(est.T_cov))),
+            "iterations": est.iterations, "converged": bool(est.converged),
+            "outliers": [p.name for p, o in zip(points_of(result), est.outlier, strict=True) if o],
+            "predicted_rms_mm": result.joint_predicted_rms * 1e3,
+        },
+        "robots": robots,
     }

@@ -22,6 +22,7 @@ from pathcorr.interface.errors import ErrorCode
 from pathcorr.noise import correction_covariances, feature_noise
 from pathcorr.pipeline import RunResult, process_run
 from pathcorr.training import PointTraining, train_from_samples
+from planner.distribute import CellPlan, distribute, plan_cell
 
 
 class SensorSource(Protocol):
@@ -67,6 +68,7 @@ class Station:
         self._training: _Collecting | None = None
         self._run: _Collecting | None = None
         self._models: tuple[CorrectionModel, np.ndarray] | None = None
+        self._plan: CellPlan | None = None
         # The sensor's feature noise, characterised once from the cell's sensor figures.
         self.feature_noise = feature_noise(cell, np.random.default_rng(cell.simulation.seed))
 
@@ -119,6 +121,12 @@ class Station:
                             correction_covariances(self.cell, trainings, self.feature_noise))
         return self._models
 
+    def planning(self) -> CellPlan:
+        """The application programs' planning (limits, reach), prepared once per cell."""
+        if self._plan is None:
+            self._plan = plan_cell(self.cell)
+        return self._plan
+
     def run_begin(self, workobject: str) -> int:
         """Start a measurement run of work object ``workobject``; returns the run id."""
         points = self.cell.measurement.points
@@ -149,8 +157,11 @@ class Station:
         profiles = self.sensor.run_profiles(triggers)
         reported = np.stack([run.reported[i] for i in range(len(points))])
         model, cov = self.correction_models()
+        last = self.runs[-1].tables if self.runs else None
+        plan = self.planning()
         result = process_run(self.cell, model, cov, profiles, reported, run_id=len(self.runs) + 1,
-                             workobject=run.workobject, settings=self.settings)
+                             workobject=run.workobject, settings=self.settings,
+                             distribute=lambda est: distribute(plan, est, last))
         self.runs.append(result)
         return result
 
