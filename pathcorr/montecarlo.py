@@ -119,11 +119,13 @@ def monte_carlo(
     progress: Callable[[int], None] | None = None,
     fail: float = 0.0,
     outliers: float = 0.0,
+    keep_truth: bool = False,
 ) -> MonteCarlo:
     """``runs`` measurement runs of new work objects after one training; see :class:`MonteCarlo`.
 
     ``fail`` and ``outliers`` corrupt that fraction of each run's profiles
-    (:class:`CorruptedSensor`).
+    (:class:`CorruptedSensor`). ``keep(result, run_truth)`` is called per run, with the
+    world's :class:`pathcorr.simulation.truth.Truth` as a third argument if ``keep_truth``.
     """
     sensor = SimulatedSensor(cell, seed, mode=mode)
     station = train_station(cell, sensor)
@@ -149,7 +151,7 @@ def monte_carlo(
         inj_out.append(corrupted.last_outliers)
         flagged.append(result.estimate.outlier)
         if keep is not None:
-            results.append(keep(result, truth))
+            results.append(keep(result, truth, sensor.truth) if keep_truth else keep(result, truth))
         if progress is not None:
             progress(r)
     n = len(cell.measurement.points)

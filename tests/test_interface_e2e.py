@@ -2,10 +2,10 @@
 
 ``pathcorr serve --port 0`` (the simulator as its sensor), then ``pathcorr robot-sim`` for
 the measurement robot (training and one fly-by measurement run), then the three
-application robots at once. Truth: the same cell and seed run in-process on a Station
-with exact (float64) poses and offsets: the corrections the robots received equal its
-tables to float32 wire precision; and the corrected paths are closer to the simulator's
-truth than the uncorrected ones.
+application robots at once. Truth: what ``pathcorr run`` computes for the same cell and
+seed (its job run in-process, exact float64 poses and offsets): the corrections the robots
+received equal its tables to float32 wire precision; and the corrected paths are closer to
+the simulator's truth than the uncorrected ones.
 """
 
 from __future__ import annotations
@@ -22,10 +22,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_interface_session import run_directly, train_directly
 
-from pathcorr.simulation.sensor_source import SimulatedSensor
-from pathcorr.station import Station
+from pathcorr.job import run_job
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = 5
@@ -55,9 +53,8 @@ def start_server(log: Path) -> tuple[subprocess.Popen, int]:
 
 @pytest.fixture(scope="module")
 def reference(default_cell):
-    station = Station(default_cell, SimulatedSensor(default_cell, SEED))
-    train_directly(station)
-    return run_directly(station, "WO-0001")
+    """What ``pathcorr run --seed SEED`` computes (its job, in-process)."""
+    return run_job(default_cell, seed=SEED).run
 
 
 @pytest.mark.slow
