@@ -368,7 +368,7 @@ def _interface(t: Table) -> InterfaceConfig:
         port=t.integer("port", default=47110, minimum=0, maximum=65535),
         serial_device=t.text("serial_device", default=""),
         baudrate=t.integer("baudrate", default=115200, minimum=300),
-        max_packet_bytes=t.integer("max_packet_bytes", default=65536, minimum=64),
+        max_packet_bytes=t.integer("max_packet_bytes", default=65536, minimum=266),
         idle_timeout=t.number("idle_timeout_s", default=30.0, positive=True),
         allow=t.strings("allow", default=[]),
     )
