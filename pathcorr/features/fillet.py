@@ -19,21 +19,15 @@ from pathcorr.features import status as st
 from pathcorr.features._fit import (
     CY,
     TY,
-    best_split,
     folded_angle,
     intersect,
-    segment_fit,
     sine_between,
 )
+from pathcorr.features._split import two_surfaces
 from pathcorr.features.params import (
     P_KIND_A,
     P_KIND_B,
     P_KIND_C,
-    P_MIN_INLIER_FRACTION,
-    P_MIN_SEG,
-    P_N_ITER,
-    P_SIGMA_MIN,
-    P_TUKEY_C,
 )
 
 
@@ -55,20 +49,10 @@ def extract_fillet(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts, 
                  out):
     """Fillet features of the centred points ``y, z`` [:m] into ``out`` (3,) (root in
     profile coordinates, m; base angle, rad). Returns (status, detail, rms, inliers)."""
-    j = best_split(y, z, 0, m, 2, cum, 8)
-    if j < 0:
-        return st.NO_SURFACE, 0.0, math.nan, 0
-    breaks[0] = 0
-    breaks[1] = j
-    breaks[2] = m
+    code, detail, rms, total = two_surfaces(y, z, m, prm, w, buf, cum, breaks, lines, cuts, counts)
+    if code != st.OK:
+        return code, detail, rms, total
     ln = lines[:2]
-    total, rms = segment_fit(y, z, breaks[:3], ln, cuts[:2], counts[:2], int(prm[P_N_ITER]),
-                             prm[P_TUKEY_C], prm[P_SIGMA_MIN], 2, w, buf, cum)
-    fewest = min(counts[0], counts[1])
-    if fewest < prm[P_MIN_SEG]:
-        return st.NO_SURFACE, float(fewest), rms, total
-    if total < prm[P_MIN_INLIER_FRACTION] * m:
-        return st.FEW_INLIERS, total / m, rms, total
     sine = sine_between(ln[0], ln[1])
     if sine < math.sin(prm[P_KIND_A]):
         return st.NO_ANGLE, math.asin(min(sine, 1.0)), rms, total

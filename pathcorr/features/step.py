@@ -13,8 +13,6 @@ rigid motions of the profile.
 
 from __future__ import annotations
 
-import math
-
 from numba import njit
 
 from pathcorr.features import status as st
@@ -23,21 +21,15 @@ from pathcorr.features._fit import (
     CZ,
     TY,
     TZ,
-    best_split,
     fit_line,
     folded_angle,
     intersect,
     residual,
-    segment_fit,
     sine_between,
 )
+from pathcorr.features._split import two_surfaces
 from pathcorr.features.params import (
     P_KIND_A,
-    P_MIN_INLIER_FRACTION,
-    P_MIN_SEG,
-    P_N_ITER,
-    P_SIGMA_MIN,
-    P_TUKEY_C,
 )
 
 _SPACING_BACK = 8
@@ -89,20 +81,10 @@ def extract_step(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts, co
     """Step / lap features of the centred points ``y, z`` [:m]; writes ``out[:2]`` pivot
     (profile coordinates, m) and ``out[2]`` angle (rad). Returns (status, detail, rms,
     inliers)."""
-    j = best_split(y, z, 0, m, 2, cum, 8)
-    if j < 0:
-        return st.NO_SURFACE, 0.0, math.nan, 0
-    breaks[0] = 0
-    breaks[1] = j
-    breaks[2] = m
+    code, detail, rms, total = two_surfaces(y, z, m, prm, w, buf, cum, breaks, lines, cuts, counts)
+    if code != st.OK:
+        return code, detail, rms, total
     ln = lines[:2]
-    total, rms = segment_fit(y, z, breaks[:3], ln, cuts[:2], counts[:2], int(prm[P_N_ITER]),
-                             prm[P_TUKEY_C], prm[P_SIGMA_MIN], 2, w, buf, cum)
-    fewest = min(counts[0], counts[1])
-    if fewest < prm[P_MIN_SEG]:
-        return st.NO_SURFACE, float(fewest), rms, total
-    if total < prm[P_MIN_INLIER_FRACTION] * m:
-        return st.FEW_INLIERS, total / m, rms, total
     # Upper surface: the line nearer the sensor origin (at -(y0, z0) in centred coordinates).
     u = 0 if abs(residual(ln[0], -y0, -z0)) < abs(residual(ln[1], -y0, -z0)) else 1
     lo_k = 1 - u
