@@ -201,7 +201,7 @@ class EstimationSettings:
         robust_k: loss threshold in whitened units (sigmas of the residual norm).
         outlier_threshold: predictive (leave-one-out) whitened residual norm above which a
             measured point is an outlier and loses its vote; the norm is chi-distributed with
-            the point's DOFs: 4.5 ~ 99.95 % for 3 DOFs, 99.996 % for 2.
+            the point's DOFs: 5.0 ~ 99.99 % for 3 DOFs (a false rejection costs a good point).
         max_iterations: GTSAM calls at most (eliminations and simplified Gauss-Newton
             steps, see :func:`estimation.estimate`).
         tol: convergence tolerance in whitened units (measurement sigmas): iteration stops
@@ -211,7 +211,7 @@ class EstimationSettings:
 
     robust: str = "huber"
     robust_k: float = 3.0
-    outlier_threshold: float = 4.5
+    outlier_threshold: float = 5.0
     max_iterations: int = 20
     tol: float = 1e-2
 

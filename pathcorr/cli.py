@@ -67,90 +67,53 @@ def _archive_job(result, path: str) -> str:
     return f"archived run {run_id} (training {training_id}, cell {cell_id}) in {path}"
 
 
-def _mm_deg(values, dofs=None) -> str:
-    """A correction or offset (6,) in mm / deg, only ``dofs`` if given, as one compact string."""
-    import numpy as np
-
-    from pathcorr.geometry import DOF_NAMES, correction_to_mm_deg
-
-    v = correction_to_mm_deg(values)
-    v = [x for x, d in zip(v, DOF_NAMES, strict=True) if dofs is None or d in dofs]
-    return " ".join(f"{x:+.3f}" if np.isfinite(x) else "nan" for x in v)
-
-
-def _summary_cells(summary: dict | None, points: int | None) -> list[str]:
-    """The eq. 8 summary of a run listing in mm / deg; dashes where there is none."""
-    import numpy as np
-
-    s = summary or {}
-
-    def fmt(key: str, scale) -> str:
-        return "-" if s.get(key) is None else f"{scale(s[key]):.3f}"
-
-    mm, deg = (lambda v: v * 1e3), np.degrees
-    return [f"{s['corrected']}/{points}" if s else "-", fmt("rms_translation", mm),
-            fmt("max_translation", mm), fmt("rms_rotation", deg), fmt("max_rotation", deg)]
-
-
 def _runs_list(args: argparse.Namespace) -> int:
-    from pathcorr.archive import COMPLETE, list_runs, open_archive
-    from pathcorr.report import table
+    from pathcorr.archive import list_runs, open_archive
+    from pathcorr.archive.report import runs_listing
 
-    infos = list_runs(open_archive(args.archive))
-    if not infos:
-        print(f"{args.archive}: no runs")
-        return 0
-    rows = [[i.run_id, i.time or "-", i.workobject_id or "-", "-" if i.points is None else i.points,
-             i.status, *_summary_cells(i.summary, i.points)] for i in infos]
-    print(table(["run", "time (UTC)", "work object", "points", "status", "eq. 8 corrected",
-                 "RMS [mm]", "max [mm]", "RMS [deg]", "max [deg]"], rows))
-    for i in infos:
-        if i.status != COMPLETE:
-            print(f"{i.run_id}: {i.status}: {i.problem}")
+    print(runs_listing(args.archive, list_runs(open_archive(args.archive))))
     return 0
 
 
 def _runs_show(args: argparse.Namespace) -> int:
-    import json
-
-    import numpy as np
-
     from pathcorr.archive import open_archive, read_run, read_training
+    from pathcorr.archive.report import run_detail
     from pathcorr.errors import ArchiveError
-    from pathcorr.report import table
 
     archive = open_archive(args.archive)
     run = read_run(archive, args.run, profiles=False)
-    print(f"run {run.run_id}: {run.time}, work object {run.workobject_id}, {len(run.point_names)} points, "
-          f"motion {run.motion_time:.2f} s, training {run.training_id or '-'}, cell {run.cell_id or '-'}")
-    print(f"software: {json.dumps(run.software)}; settings: {json.dumps(run.settings)}")
-    dofs = [None] * len(run.point_names)
+    dofs, note = [None] * len(run.point_names), ""
     if run.training_id is not None:
         try:
             dofs = [t.dofs for t in read_training(archive, run.training_id).trainings]
         except ArchiveError as exc:
-            print(f"(all DOFs shown: {exc})")
-    c = run.corrections
-    rows = []
-    for i, name in enumerate(run.point_names):
-        row = [name, run.trigger_time[i], " ".join(f"{x * 1e3:.1f}" for x in run.T_wobj_tcp[i, :3, 3])]
-        if c is not None:
-            f = c.features
-            s = np.concatenate([f.values[i, :2] * 1e3, np.degrees(f.values[i, 2:])])
-            row += ["yes" if f.ok[i] else "no", f.rms[i] * 1e6,
-                    " ".join(f"{x:.3f}" if np.isfinite(x) else "nan" for x in s),
-                    ",".join(dofs[i] or ["all"]), _mm_deg(c.eq7[i], dofs[i]), _mm_deg(c.eq8[i], dofs[i]),
-                    _mm_deg(c.robot_offset[i], dofs[i]), f.reason[i] or "-"]
-        rows.append(row)
-    headers = ["point", "trigger [s]", "TCP xyz [mm]"]
-    if c is not None:
-        headers += ["feature", "rms [um]", "s: y z [mm] angle [deg]", "DOFs", "eq. 7 [mm|deg]",
-                    "eq. 8 [mm|deg]", "x - x0 [mm|deg]", "reason"]
-    print(table(headers, rows))
-    for name, result in run.results.items():
-        arrays = ", ".join(f"{k} {v.shape}" for k, v in result.arrays.items())
-        print(f"result {name}: {arrays or 'no arrays'}; attrs {json.dumps(dict(result.attrs))}")
+            note = f"(all DOFs shown: {exc})"
+    print(run_detail(run, dofs, note))
     return 0
+
+
+RUNS_FAILED = 3
+"""Exit code of ``pathcorr recompute`` when some runs could not be recomputed (1: nothing ran)."""
+
+
+def _recompute(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from pathcorr.archive.report import recompute_text
+    from pathcorr.recompute import RecomputeSettings, load_settings
+    from pathcorr.recompute_batch import dask_client, recompute
+
+    settings = load_settings(args.settings) if args.settings else RecomputeSettings()
+    with dask_client(args.workers, args.scheduler) as client, \
+            tqdm(unit="run", file=sys.stderr, disable=None, desc="recompute") as bar:
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        report = recompute(args.archive, client, training_id=args.training, settings=settings, out=args.out,
+                           run_ids=args.runs, progress=progress)
+    print(recompute_text(report))
+    return RUNS_FAILED if report.failed else 0
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -198,6 +161,40 @@ def _robot_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _plan_points(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from pathcorr.cellfile import default_cell_path, load_cell
+    from pathcorr.errors import CellError
+    from planner.points import cell_plan, make_design, plan_even, plan_points, plan_report, planned_cell_text
+
+    source = Path(args.cell) if args.cell else default_cell_path()
+    cell = load_cell(source)
+    target = None if args.target_mm is None else args.target_mm * 1e-3
+    design = make_design(cell, target=target, confidence=args.confidence)
+    plan = plan_points(design)
+    print(plan_report(plan, (plan_even(design, plan.attained), cell_plan(design))))
+    if args.write:
+        out = Path(args.write)
+        text = planned_cell_text(source.read_text(encoding="utf-8"), plan, source.parent, out.parent)
+        try:
+            out.write_text(text, encoding="utf-8")
+        except OSError as exc:
+            raise CellError(f"{out}: cannot write the cell file ({exc.strerror})") from exc
+        written = load_cell(out)
+        print(f"\nwrote {out}: {len(written.measurement.points)} correction points")
+    return 0
+
+
+def _study(args: argparse.Namespace) -> int:
+    from studies import study_main
+
+    main = study_main(args.name)
+    argv = (["--quick"] if args.quick else []) + (["--out", args.out] if args.out else []) \
+        + ([] if args.seed is None else ["--seed", str(args.seed)])
+    return main(argv)
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pathcorr", description="Offline path correction for robot cells with a laser stripe sensor."
@@ -234,6 +231,32 @@ def _build_parser() -> argparse.ArgumentParser:
     runs_show.add_argument("archive", metavar="ARCHIVE", help="archive directory or store URL")
     runs_show.add_argument("run", metavar="RUN", help="run id (see 'runs list')")
     runs_show.set_defaults(func=_runs_show)
+    rec = sub.add_parser(
+        "recompute", help="recompute the corrections of archived runs with another training or settings",
+        description="Recompute eq. 7/8, the joint estimate and the correction tables of archived runs from "
+                    "their archived features (no profiles needed), with an archived training and estimation/"
+                    "planning settings, on dask; write them beside the originals (results "
+                    "'recomputed.<training>.<settings digest>' of each run, or runs of --out) and print "
+                    "old vs new per run and per robot and point.",
+        epilog=f"Exit codes: 0 every run recomputed; {RUNS_FAILED} some runs failed (each named in its "
+               "line with the reason, e.g. a corrupt array; the others are recomputed and written); 1 an "
+               "error before any run (unreadable archive, bad settings file, unknown run or training).")
+    rec.add_argument("archive", metavar="ARCHIVE",
+                     help="archive directory or store URL (the workers open it too)")
+    rec.add_argument("--training", default=None, metavar="ID",
+                     help="archived training for every run (default: each run's own)")
+    rec.add_argument("--settings", default=None, metavar="FILE.toml",
+                     help="[estimation] robust, robust_k, outlier_threshold, max_iterations, tol; "
+                          "[planning] backend (default: the defaults of each)")
+    rec.add_argument("--out", default=None, metavar="ARCHIVE2",
+                     help="write the recomputed runs into this archive (created if missing) instead of "
+                          "results beside the originals")
+    rec.add_argument("--workers", type=int, default=1, metavar="N",
+                     help="local dask worker processes, one thread each (default 1)")
+    rec.add_argument("--scheduler", default=None, metavar="tcp://host:port",
+                     help="use this dask scheduler instead of a local cluster")
+    rec.add_argument("--runs", nargs="+", default=None, metavar="ID", help="only these runs (default: all)")
+    rec.set_defaults(func=_recompute)
     serve = sub.add_parser("serve", help="serve the robot interface (TCP, and a serial line if given) "
                                          "for the cell, with the simulator as the sensor")
     serve.add_argument("--cell", default=None, help="cell file (default: the embedded default cell)")
@@ -261,6 +284,28 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="wait up to S s for a finished run (measurement robot: 60 s)")
     sim.add_argument("--json", default=None, metavar="FILE", help="also write the report as JSON")
     sim.set_defaults(func=_robot_sim)
+    plan = sub.add_parser("plan", help="plan a cell: correction points").add_subparsers(
+        dest="action", required=True, metavar="ACTION"
+    )
+    points = plan.add_parser("points", help="choose how many correction points and where, so that every "
+                             "application point meets its tolerance at a confidence")
+    points.add_argument("--cell", default=None, help="cell file (default: the embedded default cell)")
+    points.add_argument("--target-mm", type=float, default=None, metavar="X",
+                        help="tolerance of every application point, mm (default: each robot's "
+                             "process_tolerance_mm)")
+    points.add_argument("--confidence", type=float, default=0.95, metavar="P",
+                        help="probability that a point's error is inside its tolerance (default 0.95)")
+    points.add_argument("--write", default=None, metavar="CELL.toml",
+                        help="also write the cell with the planned correction points")
+    points.set_defaults(func=_plan_points)
+    study = sub.add_parser("study", help="run a planning study: tables, a figure and its answer "
+                                         "(density, compensation, robots, estimators)")
+    study.add_argument("name", metavar="NAME", help="density, compensation, robots or estimators")
+    study.add_argument("--quick", action="store_true", help="a small version (seconds; the tests run it)")
+    study.add_argument("--out", default=None, metavar="DIR",
+                       help="output folder (default: study-results/NAME, -quick appended for --quick)")
+    study.add_argument("--seed", type=int, default=None, help="random seed (default: the study's)")
+    study.set_defaults(func=_study)
     return parser
 
 

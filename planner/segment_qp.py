@@ -230,15 +230,18 @@ class SegmentSolvers:
         self._problems: dict[int, _CvxpyQP | _ClarabelQP] = {}
 
     def get(self, m: int) -> _CvxpyQP | _ClarabelQP:
-        """The compiled problem of size ``m`` (compiled now if it is the first of its size)."""
+        """The compiled problem of size ``m``, compiled and solved once on the idle data if it
+        is the first of its size: a first solve differs from later ones at round-off, and a
+        table must not depend on which sizes were solved before."""
         if m not in self._problems:
             self._problems[m] = _CvxpyQP(m) if self.backend == "cvxpy" else _ClarabelQP(m)
+            self._problems[m].solve(idle(m))
         return self._problems[m]
 
     def compile(self, sizes: list[int]) -> None:
         """Compile (and solve once) the problems of these sizes now rather than on first use."""
         for m in sizes:
-            self.solve(idle(m))
+            self.get(m)
 
     def solve(self, data: Packed) -> np.ndarray | None:
         """Solution ``u`` (m, 6) of the packed problem, or ``None`` if the solver failed."""

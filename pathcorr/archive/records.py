@@ -229,7 +229,7 @@ def _training_node(rec: TrainingRecord) -> Node:
          "s0": pad(mx), "S": pad(mx, 6), "J": pad(6, mx), "singular_values": pad(min(6, mx)),
          "condition": np.array([t.condition for t in ts]), "rank": np.array([t.rank for t in ts]),
          "null_space": pad(6, 6), "linearity_residual": pad(mx), "steps": pad(6),
-         "sample_offsets": pad(nx, 6), "sample_values": pad(nx, mx)}
+         "sample_offsets": pad(nx, 6), "sample_values": pad(nx, mx), "value_sigma": pad(mx)}
     for i, t in enumerate(ts):
         ax, rows = dof_indices(t.dofs), np.arange(m[i])
         a["s0"][i, : m[i]] = t.s0
@@ -241,6 +241,8 @@ def _training_node(rec: TrainingRecord) -> Node:
         a["steps"][i, ax] = t.steps
         a["sample_offsets"][i, : ns[i]] = t.samples.offsets
         a["sample_values"][i, : ns[i], : m[i]] = t.samples.values
+        if t.value_sigma is not None:
+            a["value_sigma"][i, : m[i]] = t.value_sigma
     if rec.profiles is not None:
         if len(rec.profiles) != n:
             raise ArchiveError(f"training record: profiles for {len(rec.profiles)} of {n} points")
@@ -251,6 +253,7 @@ def _training_node(rec: TrainingRecord) -> Node:
     attrs = {"time": rec.time, "cell_id": rec.cell_id, "point_names": list(rec.point_names),
              "dofs": [list(t.dofs) for t in ts], "values": m, "samples": ns,
              "unobservable": [list(t.unobservable) for t in ts],
+             "weighted": [t.value_sigma is not None for t in ts],
              "software": jsonable(rec.software, "software"),
              "settings": jsonable(rec.settings, "settings")}
     return Node(a, attrs)
@@ -259,6 +262,7 @@ def _training_node(rec: TrainingRecord) -> Node:
 def _training_from_node(node: Node) -> TrainingRecord:
     a, at = node.arrays, node.attrs
     trainings, profiles = [], []
+    weighted = at.get("weighted", [False] * len(at["dofs"]))  # format 1 before value_sigma: unweighted
     for i, (dofs, m, ns) in enumerate(zip(at["dofs"], at["values"], at["samples"], strict=True)):
         ax, rows, rank = dof_indices(dofs), np.arange(m), int(a["rank"][i])
         trainings.append(PointTraining(
@@ -269,6 +273,7 @@ def _training_from_node(node: Node) -> TrainingRecord:
             unobservable=tuple(at["unobservable"][i]), linearity_residual=a["linearity_residual"][i, :m],
             steps=a["steps"][i, ax],
             samples=TrainingSamples(a["sample_offsets"][i, :ns], a["sample_values"][i, :ns, :m]),
+            value_sigma=a["value_sigma"][i, :m] if weighted[i] else None,
         ))
         if "profiles" in a:
             profiles.append(a["profiles"][i, :ns])
@@ -432,13 +437,19 @@ def archive_job(archive: ArchiveStore, result: JobResult, cell_text: str, time: 
                 run_id: str, workobject_id: str) -> tuple[str, str]:
     """Archive a simulated job: its cell (text as loaded), its training and its run.
 
-    Returns the (cell id, training id); the settings record the seed and the motion mode.
+    The run carries the job's joint estimate and correction tables as its result
+    ``pipeline`` (:mod:`pathcorr.archive.results`). Returns the (cell id, training id); the
+    settings record the seed and the motion mode.
     """
+    from pathcorr.archive.results import PIPELINE, outcome_result  # results.py builds on this module
+
     cell = result.cell
     settings = {"source": "simulator", "seed": result.seed, "motion": result.mode}
     cell_id = write_cell(archive, CellRecord(cell.name, cell.source, cell_text))
     training_id = write_training(archive, TrainingRecord.from_cell(
         cell, result.trainings, time, cell_id, settings=settings))
     write_run(archive, RunRecord.from_raw(run_id, time, workobject_id, cell, result.raw, result.corrections,
-                                          training_id=training_id, cell_id=cell_id, settings=settings))
+                                          training_id=training_id, cell_id=cell_id, settings=settings,
+                                          results={PIPELINE: outcome_result(result.run.estimate,
+                                                                            result.run.tables)}))
     return cell_id, training_id

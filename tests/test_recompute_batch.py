@@ -1,0 +1,222 @@
+"""Batch recomputation of a small archive (three simulated jobs of the default cell) on dask.
+
+Truths: the archive's own corrections (unchanged training and settings reproduce them bit
+for bit), one worker against two (identical results), the source archive left untouched,
+and a run whose chunk was corrupted on disk.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from distributed import Client, LocalCluster
+
+from estimation import EstimationSettings
+from estimation.marginals import JointBlocks
+from pathcorr.archive import archive_job, list_runs, open_archive, read_run, read_training
+from pathcorr.archive.results import OUTCOME_ARRAYS, PIPELINE, read_tables
+from pathcorr.cli import RUNS_FAILED, main
+from pathcorr.errors import ArchiveError
+from pathcorr.recompute import RecomputeSettings, hold, result_name
+from pathcorr.recompute_batch import _holds, recompute
+from planner.distribute import distribute, plan_cell
+
+OWN = result_name(None, RecomputeSettings())
+CAUCHY = RecomputeSettings(EstimationSettings(robust="cauchy", outlier_threshold=3.0))
+
+
+@pytest.fixture(scope="module")
+def jobs(default_cell):
+    from pathcorr.job import run_job
+
+    return [run_job(default_cell, seed=s) for s in (1, 2, 3)]
+
+
+@pytest.fixture(scope="module")
+def base(jobs, tmp_path_factory) -> Path:
+    """An archive of runs r1, r2, r3 (days 1-3), each with its own training t0001..t0003."""
+    root = tmp_path_factory.mktemp("base") / "a.zarr"
+    archive = open_archive(root, mode="a")
+    text = Path(jobs[0].cell.source).read_text(encoding="utf-8")
+    for i, job in enumerate(jobs, start=1):
+        archive_job(archive, job, text, f"2026-05-0{i}T10:00:00Z", f"r{i}", f"body-{i}")
+    return root
+
+
+@pytest.fixture
+def archive(base, tmp_path) -> Path:
+    shutil.copytree(base, tmp_path / "a.zarr")
+    return tmp_path / "a.zarr"
+
+
+@pytest.fixture(scope="module")
+def clusters():
+    """In-process clusters of one and of two workers (one thread each)."""
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as one, \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as two, \
+            Client(one, set_as_default=False) as c1, Client(two, set_as_default=False) as c2:
+        yield {1: c1, 2: c2}
+
+
+def _results(root: Path, name: str) -> dict:
+    archive = open_archive(root)
+    paths = {i.run_id: f"runs/{i.run_id}/results/{name}" for i in list_runs(archive)}
+    return {r: archive.read_node(p) if archive.head(p) else None for r, p in paths.items()}
+
+
+def _timeless(attrs: dict) -> dict:
+    """Result attributes without the solve times (wall clock) and the archive's own path."""
+    a = json.loads(json.dumps(attrs))
+    a["estimate"].pop("solve_time")
+    a.get("recompute", {}).pop("archive", None)
+    for t in a["tables"]:
+        t.pop("solve_time")
+    return a
+
+
+def test_unchanged_training_and_settings_reproduce_the_archive(archive, clusters):
+    report = recompute(str(archive), clusters[2], batch=1)
+    assert [line.run_id for line in report.lines] == ["r1", "r2", "r3"] and not report.failed
+    for line in report.lines:
+        assert {p.part for p in line.parts} == {"eq8", "joint", "weld", "clean", "inspect"}
+        assert all(p.max_translation == 0.0 and p.max_rotation == 0.0 and p.changed == 0 for p in line.parts)
+    source = open_archive(archive)
+    for run_id, new in _results(archive, OWN).items():
+        run = read_run(source, run_id, profiles=False)
+        old = run.results[PIPELINE]
+        assert set(new.arrays) == set(OUTCOME_ARRAYS) | {"eq7", "eq8"}
+        for name in OUTCOME_ARRAYS:
+            assert np.array_equal(new.arrays[name], old.arrays[name], equal_nan=True), (run_id, name)
+        assert np.array_equal(new.arrays["eq8"], run.corrections.eq8, equal_nan=True)
+        assert np.array_equal(new.arrays["eq7"], run.corrections.eq7, equal_nan=True)
+        assert _timeless(new.attrs)["tables"] == _timeless(old.attrs)["tables"]
+        assert new.attrs["recompute"]["training_id"] == run.training_id and new.attrs["previous_run"] is None
+    assert all(s.runs.tolist() == [3] * len(s.names) for s in report.stats)
+
+
+def test_one_and_two_workers_write_identical_results(base, tmp_path, clusters):
+    roots = {n: tmp_path / f"w{n}.zarr" for n in (1, 2)}
+    for n, root in roots.items():
+        shutil.copytree(base, root)
+        report = recompute(str(root), clusters[n], training_id="t0001", settings=CAUCHY, batch=3 - n)
+        assert not report.failed
+    name = result_name("t0001", CAUCHY)
+    one, two = _results(roots[1], name), _results(roots[2], name)
+    for run_id in ("r1", "r2", "r3"):
+        assert set(one[run_id].arrays) == set(two[run_id].arrays)
+        for array in one[run_id].arrays:
+            assert np.array_equal(one[run_id].arrays[array], two[run_id].arrays[array], equal_nan=True)
+        assert _timeless(one[run_id].attrs) == _timeless(two[run_id].attrs)
+    source = open_archive(roots[1])
+    for run_id in ("r2", "r3"):  # a training of another set-up: other corrections
+        assert not np.allclose(one[run_id].arrays["eq8"], read_run(source, run_id).corrections.eq8, atol=1e-7)
+    assert np.array_equal(one["r1"].arrays["eq8"], read_run(source, "r1").corrections.eq8, equal_nan=True)
+
+
+def test_a_corrupt_chunk_fails_its_run_only_and_the_exit_code_says_so(archive, clusters, capsys):
+    chunk = next(p for p in (archive / "runs/r2/features/c").rglob("*") if p.is_file())
+    raw = bytearray(chunk.read_bytes())
+    raw[5] ^= 0x10
+    chunk.write_bytes(bytes(raw))
+    address = clusters[2].scheduler.address
+    assert main(["recompute", str(archive), "--scheduler", address]) == RUNS_FAILED
+    out = capsys.readouterr().out
+    assert f"run r2: failed: archive {archive}: runs/r2: array 'features' is corrupt" in out
+    assert "2 runs recomputed, 1 failed" in out
+    rows = {line.split()[2]: line.split() for line in out.splitlines() if line.strip().startswith("eq8 ")}
+    assert rows["S01"][:4] == ["eq8", "meas", "S01", "2"]  # per point over the two runs recomputed
+    results = _results(archive, OWN)
+    assert results["r2"] is None and results["r1"] is not None and results["r3"] is not None
+
+
+def test_out_archive_gets_the_runs_and_the_source_stays_untouched(archive, tmp_path, clusters, capsys):
+    out = tmp_path / "out.zarr"
+    before = sorted(p.relative_to(archive) for p in archive.rglob("*"))
+    report = recompute(str(archive), clusters[2], training_id="t0002", out=str(out))
+    assert not report.failed and sorted(p.relative_to(archive) for p in archive.rglob("*")) == before
+    target, source = open_archive(out), open_archive(archive)
+    assert [i.run_id for i in list_runs(target)] == ["r1", "r2", "r3"]
+    for run_id in ("r1", "r2", "r3"):
+        got, orig = read_run(target, run_id), read_run(source, run_id, profiles=False)
+        assert got.profiles is None and got.training_id == "t0001" and got.cell_id == "c0001"
+        assert np.array_equal(got.T_wobj_tcp, orig.T_wobj_tcp)
+        assert np.array_equal(got.corrections.features.values, orig.corrections.features.values,
+                              equal_nan=True)
+        assert got.settings["recompute"]["training_id"] == "t0002"
+        assert got.settings["seed"] == orig.settings["seed"]
+        assert set(read_tables(got.results[PIPELINE])) == {"weld", "clean", "inspect"}
+    copied, used = read_training(target, "t0001"), read_training(source, "t0002")
+    assert all(np.array_equal(a.J, b.J) for a, b in zip(copied.trainings, used.trainings, strict=True))
+    eq8 = {r: (read_run(target, r).corrections.eq8, read_run(source, r).corrections.eq8)
+           for r in ("r1", "r2")}
+    assert np.array_equal(*eq8["r2"], equal_nan=True)  # r2's own training is t0002
+    assert not np.allclose(*eq8["r1"], atol=1e-7)  # r1's is not
+    assert main(["runs", "list", str(out)]) == 0 and "r3" in capsys.readouterr().out
+    assert main(["runs", "show", str(out), "r1"]) == 0
+    shown = capsys.readouterr().out
+    assert "result pipeline: estimate.T (4, 4)" in shown
+    assert "table inspect (robot inspect1, wobj frame)" in shown
+
+
+def test_selection_errors_and_results_never_overwritten(archive, clusters):
+    report = recompute(str(archive), clusters[1], run_ids=["r3", "r1"])
+    assert [line.run_id for line in report.lines] == ["r1", "r3"] and not report.failed
+    again = recompute(str(archive), clusters[1], run_ids=["r1"])
+    assert again.failed[0].run_id == "r1" and f"results/{OWN} exists already" in again.failed[0].error
+    with pytest.raises(ArchiveError, match="no run r9; 3 runs"):
+        recompute(str(archive), clusters[1], run_ids=["r9"])
+    with pytest.raises(ArchiveError, match="trainings/t0099 does not exist"):
+        recompute(str(archive), clusters[1], training_id="t0099")
+    doc = json.loads((archive / "runs/r2/zarr.json").read_text())
+    del doc["attributes"]["pathcorr_complete"]  # a writer killed before completing r2
+    (archive / "runs/r2/zarr.json").write_text(json.dumps(doc))
+    skipping = recompute(str(archive), clusters[1], settings=CAUCHY)
+    assert [line.run_id for line in skipping.lines] == ["r1", "r3"] and not skipping.failed
+    assert skipping.skipped[0].startswith("r2: incomplete")
+    named = recompute(str(archive), clusters[1], settings=CAUCHY, run_ids=["r2"])
+    assert "runs/r2 is incomplete" in named.failed[0].error
+
+
+def test_held_rows_follow_the_recorded_previous_runs(jobs, base):
+    plan = plan_cell(jobs[0].cell)
+    est = jobs[0].run.estimate
+    good = distribute(plan, est)["inspect"]
+    scale = 1e4  # every sigma x 100: every inspect row flagged
+    doubtful = dataclasses.replace(est, cov=est.cov * scale, joint=JointBlocks(
+        *(getattr(est.joint, b) * scale for b in ("T", "dd", "dT", "d_next"))))
+    bad = distribute(plan, doubtful)["inspect"]
+    finals: dict = {}
+    first = _holds(open_archive(base), [("a", "", None, {"inspect": good}), ("b", "", "a", {"inspect": bad}),
+                                        ("x", "failed", None, {})], finals)
+    second = _holds(open_archive(base), [("c", "", "b", {"inspect": bad}), ("d", "", "r1", {"inspect": bad}),
+                                         ("e", "", "gone", {"inspect": bad})], finals)
+    assert first["a"] == (None, {"inspect": good}, "") and "x" not in first
+    b, c = first["b"][1]["inspect"], second["c"][1]["inspect"]
+    assert all(r.held for r in b.rows) and [r.correction.tolist() for r in b.rows] == [
+        r.correction.tolist() for r in good.rows]
+    assert c.rows == b.rows  # held again: still the last good rows of run a
+    d = second["d"][1]["inspect"]  # r1 is not recomputed here: its archived tables lend the rows
+    assert d.rows == hold(bad, jobs[0].run.tables["inspect"]).rows
+    assert second["e"][1]["inspect"] == bad and "previous run's tables are unavailable" in second["e"][2]
+
+
+@pytest.mark.slow
+def test_local_process_cluster_gives_the_in_process_results(archive, tmp_path, clusters):
+    from pathcorr.recompute_batch import dask_client
+
+    other = tmp_path / "p.zarr"
+    shutil.copytree(archive, other)
+    recompute(str(archive), clusters[2], settings=CAUCHY)
+    with dask_client(workers=2) as client:
+        report = recompute(str(other), client, settings=CAUCHY, batch=1)
+    assert not report.failed
+    name = result_name(None, CAUCHY)
+    a, b = _results(archive, name), _results(other, name)
+    for run_id in a:
+        for k in a[run_id].arrays:
+            assert np.array_equal(a[run_id].arrays[k], b[run_id].arrays[k], equal_nan=True), (run_id, k)
