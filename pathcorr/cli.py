@@ -129,7 +129,16 @@ def _serve(args: argparse.Namespace) -> int:
     cell = load_cell(args.cell)
     iface = cell.interface
     device = args.serial or (iface.serial_device if iface.transport == "serial" else "")
-    station = Station(cell, SimulatedSensor(cell, args.seed))
+    on_run = None
+    if args.archive:
+        from pathlib import Path
+
+        from pathcorr.archive import open_archive
+        from pathcorr.archive.station import StationArchive
+
+        on_run = StationArchive(open_archive(args.archive, mode="a"), cell,
+                                Path(cell.source).read_text(encoding="utf-8")).record
+    station = Station(cell, SimulatedSensor(cell, args.seed), on_run=on_run)
     return run_server(station, iface, args.host or iface.host, iface.port if args.port is None else args.port,
                       device, announce=lambda line: print(f"pathcorr serve: listening on {line}", flush=True))
 
@@ -267,6 +276,8 @@ def _build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--serial", default=None, metavar="DEVICE",
                        help="also serve this serial device (default: the cell's, if its transport is serial)")
     serve.add_argument("--seed", type=int, default=None, help="simulator seed (default: the cell's seed)")
+    serve.add_argument("--archive", default=None, metavar="DIR",
+                       help="archive the cell, every training set and every finished run here (zarr)")
     serve.set_defaults(func=_serve)
     sim = sub.add_parser("robot-sim", help="run a robot of the cell against a running server: the "
                          "measurement robot trains and measures, an application robot gets its corrections")

@@ -8,6 +8,7 @@ answering correction requests from the last finished run. Profiles come from a
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -59,9 +60,12 @@ class Station:
     the protocol's error code, so the server can answer them as they are.
     """
 
-    def __init__(self, cell: Cell, sensor: SensorSource, settings: EstimationSettings | None = None) -> None:
+    def __init__(self, cell: Cell, sensor: SensorSource, settings: EstimationSettings | None = None,
+                 on_run: Callable[[tuple[PointTraining, ...], RunResult], object] | None = None) -> None:
+        """``on_run(trainings, result)`` is called after every finished run (the archive)."""
         self.cell = cell
         self.sensor = sensor
+        self.on_run = on_run
         self.settings = settings or EstimationSettings()
         self.trainings: list[PointTraining | None] = [None] * len(cell.measurement.points)
         self.runs: list[RunResult] = []
@@ -163,6 +167,8 @@ class Station:
                              workobject=run.workobject, settings=self.settings,
                              distribute=lambda est: distribute(plan, est, last))
         self.runs.append(result)
+        if self.on_run is not None:
+            self.on_run(tuple(t for t in self.trainings if t is not None), result)
         return result
 
     def last_run(self) -> RunResult:
