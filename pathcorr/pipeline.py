@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimation import Estimate, EstimationProblem, EstimationSettings, estimate
+from estimation import Estimate, EstimationProblem, EstimationSettings, PriorGraph, estimate, prepare_prior
 from pathcorr.cell import Cell
 from pathcorr.correction import CorrectionModel, apply
-from pathcorr.errors import TrainingError
+from pathcorr.errors import EstimationError, TrainingError
 from pathcorr.features import extract_batch
 from pathcorr.geometry import correction_between, dof_indices, rotate_correction
 
@@ -99,6 +99,27 @@ def correct_features(cell: Cell, model: CorrectionModel, features: Features,
     return PointCorrections(features, offsets, apply(model, s), apply(model, s, offsets), R)
 
 
+class PriorCache:
+    """The estimation's program-only graph (:func:`estimation.prepare_prior`), built once.
+
+    Call it with a run's problem; a problem of another program (other features, positions
+    or priors) gets a new graph.
+    """
+
+    def __init__(self) -> None:
+        self._prior: PriorGraph | None = None
+
+    def __call__(self, problem: EstimationProblem) -> PriorGraph:
+        if self._prior is not None:
+            try:
+                self._prior.check(problem)
+                return self._prior
+            except EstimationError:
+                pass
+        self._prior = prepare_prior(problem)
+        return self._prior
+
+
 PRIOR_FLOOR = 1e-6
 """Smallest prior 1-sigma (m or rad) handed to the estimation: a zero tolerance means 'known'."""
 
@@ -160,18 +181,21 @@ def process_run(
     settings: EstimationSettings | None = None,
     distribute: Callable[[Estimate], dict] | None = None,
     features: Features | None = None,
+    prior_for: Callable[[EstimationProblem], PriorGraph] | None = None,
 ) -> RunResult:
     """The whole pipeline on one run: features, eq. 8, joint estimate, per-robot tables.
 
     ``model`` and ``cov`` (N, 6, 6; :func:`pathcorr.noise.correction_covariances`) come from
     the trainings; ``distribute`` turns the estimate into the per-program tables (the
     planner; none without application programs). Give ``features`` instead of ``profiles``
-    to start from already extracted features (batch recomputation).
+    to start from already extracted features (batch recomputation). ``prior_for(problem)``
+    gives the estimation's program-only graph, prepared once per cell by the caller.
     """
     if features is None:
         features = extract_features(cell, profiles)
     corrections = correct_features(cell, model, features, T_wobj_tcp_reported)
-    est = estimate(estimation_problem(cell, corrections, cov),
-                   settings or EstimationSettings())
+    problem = estimation_problem(cell, corrections, cov)
+    prior = prior_for(problem) if prior_for is not None else None
+    est = estimate(problem, settings or EstimationSettings(), prior=prior)
     tables = distribute(est) if distribute is not None else {}
     return RunResult(run_id, workobject, profiles, T_wobj_tcp_reported, corrections, est, tables)

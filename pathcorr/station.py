@@ -21,7 +21,7 @@ from pathcorr.errors import ProtocolError
 from pathcorr.features import extract
 from pathcorr.interface.errors import ErrorCode
 from pathcorr.noise import correction_covariances, feature_noise
-from pathcorr.pipeline import RunResult, process_run
+from pathcorr.pipeline import PriorCache, RunResult, process_run
 from pathcorr.training import PointTraining, train_from_samples
 from planner.distribute import CellPlan, distribute, plan_cell
 
@@ -73,6 +73,7 @@ class Station:
         self._run: _Collecting | None = None
         self._models: tuple[CorrectionModel, np.ndarray] | None = None
         self._plan: CellPlan | None = None
+        self._prior = PriorCache()
         # The sensor's feature noise, characterised once from the cell's sensor figures.
         self.feature_noise = feature_noise(cell, np.random.default_rng(cell.simulation.seed))
 
@@ -165,7 +166,7 @@ class Station:
         plan = self.planning()
         result = process_run(self.cell, model, cov, profiles, reported, run_id=len(self.runs) + 1,
                              workobject=run.workobject, settings=self.settings,
-                             distribute=lambda est: distribute(plan, est, last))
+                             distribute=lambda est: distribute(plan, est, last), prior_for=self._prior)
         self.runs.append(result)
         if self.on_run is not None:
             self.on_run(tuple(t for t in self.trainings if t is not None), result)
