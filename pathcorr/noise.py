@@ -11,7 +11,8 @@ A per-point correction (paper eq. 8) ``dx = J (s0 - s) + P (x - x0)`` carries
 * the trigger timing: the profile is taken ``latency + jitter`` after the pose is
   latched, while the robot moves at the point's speed along its path; both enter as a
   displacement along the motion direction (a conservative treatment of the latency).
-  A point with a zero fly-by zone is an exact stop: the robot stands still at its trigger.
+  (The simulator passes a zero-zone point exactly but at speed, so the term applies there
+  too; a stop-and-go run is charged it as well: conservative.)
 
 All in each point's training frame (m, rad).
 """
@@ -74,8 +75,7 @@ def correction_covariances(
     directions = motion_directions(cell)
     out = []
     for i, (p, t) in enumerate(zip(cell.measurement.points, trainings, strict=True)):
-        speed = p.speed if p.zone > 0.0 else 0.0
         out.append(measurement_covariance(
-            t.J, 2.0 * sigma_s[i], rep, speed, timing, directions[i], dof_indices(p.dofs)
+            t.J, 2.0 * sigma_s[i], rep, p.speed, timing, directions[i], dof_indices(p.dofs)
         ))
     return np.stack(out)

@@ -415,8 +415,7 @@ def _zero_run(design: PointsDesign, cell: Cell) -> tuple[Cell, PointCorrections,
         points = cell.measurement.points
     n = len(points)
     names = np.array([p.feature for p in points])
-    moving = np.array([p.zone > 0.0 for p in points])  # an exact stop has no timing noise
-    directions = motion_directions(cell) * moving[:, None]
+    directions = motion_directions(cell)
     noise = np.empty((n, 6, 6))
     for t in design.templates:
         sel = names == t.name
