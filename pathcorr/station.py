@@ -153,11 +153,12 @@ class Station:
         """Finish the run: profiles from the sensor, then the whole correction pipeline."""
         if self._run is None:
             raise _error(ErrorCode.OUT_OF_ORDER, "RUN_END outside a measurement run")
-        run, self._run = self._run, None
+        run = self._run
         points = self.cell.measurement.points
         missing = [p.name for i, p in enumerate(points) if i not in run.reported]
-        if missing:
+        if missing:  # the run stays open: the robot can still send them
             raise _error(ErrorCode.OUT_OF_ORDER, f"run ended without points {', '.join(missing[:8])}")
+        self._run = None
         triggers = np.array([run.triggers[i] for i in range(len(points))])
         profiles = self.sensor.run_profiles(triggers)
         reported = np.stack([run.reported[i] for i in range(len(points))])
