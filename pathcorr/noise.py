@@ -55,6 +55,17 @@ def feature_noise(cell: Cell, rng: np.random.Generator, n: int = CHARACTERISATIO
     return np.stack([by_feature[p.feature] for p in points])
 
 
+def cell_feature_noise(cell: Cell) -> np.ndarray:
+    """The feature noise (N, 3, 3) a station characterises once per cell (seeded by the cell)."""
+    return feature_noise(cell, np.random.default_rng(cell.simulation.seed))
+
+
+def noise_figures(cell: Cell) -> tuple[float, float]:
+    """Per-axis repeatability 1-sigma (m, training and measurement visit) and timing (s)."""
+    rep = float(np.sqrt(2.0 / 3.0) * cell.measurement_robot.accuracy.repeatability)
+    return rep, float(np.hypot(cell.sensor.trigger_latency, cell.sensor.trigger_jitter))
+
+
 def motion_directions(cell: Cell) -> np.ndarray:
     """Unit motion direction (N, 3) at each correction point, in its training frame."""
     p = np.array([q.T_wobj_tcp[:3, 3] for q in cell.measurement.points])
@@ -70,8 +81,7 @@ def correction_covariances(
 
     ``sigma_s`` (N, 3, 3) is the feature noise (:func:`feature_noise`).
     """
-    rep = np.sqrt(2.0 / 3.0) * cell.measurement_robot.accuracy.repeatability
-    timing = np.hypot(cell.sensor.trigger_latency, cell.sensor.trigger_jitter)
+    rep, timing = noise_figures(cell)
     directions = motion_directions(cell)
     out = []
     for i, (p, t) in enumerate(zip(cell.measurement.points, trainings, strict=True)):

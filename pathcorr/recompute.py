@@ -42,7 +42,7 @@ from pathcorr.archive.results import RECOMPUTED, Result, table_corrections
 from pathcorr.cell import Cell
 from pathcorr.correction import CorrectionModel, apply
 from pathcorr.errors import CellError, EstimationError, PlanningError, TrainingError
-from pathcorr.noise import correction_covariances, feature_noise
+from pathcorr.noise import correction_covariances
 from pathcorr.pipeline import Features, PointCorrections, estimation_problem
 from pathcorr.schema import Table
 from pathcorr.training import PointTraining
@@ -130,11 +130,6 @@ class Context:
         return self._prior[0]
 
 
-def station_noise(cell: Cell) -> np.ndarray:
-    """The feature noise (N, 3, 3) the station characterises once per cell (seeded by the cell)."""
-    return feature_noise(cell, np.random.default_rng(cell.simulation.seed))
-
-
 def segment_sizes(cell: Cell) -> tuple[int, ...]:
     """Every size of the planner's segment QP that a program of ``cell`` can need."""
     longest = max((len(p.points) for p in cell.applications), default=0)
@@ -153,7 +148,7 @@ def plan_for(cell: Cell, backend: str) -> CellPlan | None:
 def build_context(cell: Cell, training_id: str, trainings: tuple[PointTraining, ...],
                   point_names: tuple[str, ...], noise: np.ndarray, plan: CellPlan | None) -> Context:
     """The context of ``trainings`` of the points ``point_names`` on ``cell``; ``noise``
-    (N, 3, 3) from :func:`station_noise`, ``plan`` from :func:`plan_for`."""
+    (N, 3, 3) from :func:`pathcorr.noise.cell_feature_noise`, ``plan`` from :func:`plan_for`."""
     names = tuple(p.name for p in cell.measurement.points)
     if tuple(point_names) != names:
         raise TrainingError(f"training {training_id} is of points {', '.join(point_names[:5])}, ... "

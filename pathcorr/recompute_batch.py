@@ -56,6 +56,7 @@ from pathcorr.archive.store import Node, check_name
 from pathcorr.cell import Cell
 from pathcorr.cellfile import parse_cell
 from pathcorr.errors import ArchiveError, CellError, PathcorrError
+from pathcorr.noise import cell_feature_noise
 from pathcorr.pipeline import Features
 from pathcorr.recompute import (
     Context,
@@ -69,7 +70,6 @@ from pathcorr.recompute import (
     plan_for,
     recompute_run,
     result_name,
-    station_noise,
     summarise,
 )
 from planner.table import CorrectionTable
@@ -165,7 +165,7 @@ def _context(url: str, cell_id: str, training_id: str, backend: str) -> Context:
     def build() -> Context:
         key, cell = _cell(url, cell_id)
         training = read_training(_archive(url), training_id)
-        noise = _cached("noise", key, lambda: station_noise(cell))
+        noise = _cached("noise", key, lambda: cell_feature_noise(cell))
         plan = _cached("plan", (*key, backend), lambda: plan_for(cell, backend))
         return build_context(cell, training_id, training.trainings, training.point_names, noise, plan)
 

@@ -20,7 +20,7 @@ from pathcorr.correction import CorrectionModel
 from pathcorr.errors import ProtocolError
 from pathcorr.features import extract
 from pathcorr.interface.errors import ErrorCode
-from pathcorr.noise import correction_covariances, feature_noise
+from pathcorr.noise import cell_feature_noise, correction_covariances
 from pathcorr.pipeline import PriorCache, RunResult, process_run
 from pathcorr.training import PointTraining, train_from_samples
 from planner.distribute import CellPlan, distribute, plan_cell
@@ -75,7 +75,7 @@ class Station:
         self._plan: CellPlan | None = None
         self._prior = PriorCache()
         # The sensor's feature noise, characterised once from the cell's sensor figures.
-        self.feature_noise = feature_noise(cell, np.random.default_rng(cell.simulation.seed))
+        self.feature_noise = cell_feature_noise(cell)
 
     def _point(self, point: int) -> int:
         n = len(self.cell.measurement.points)

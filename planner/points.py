@@ -56,7 +56,7 @@ from estimation import EstimationSettings, estimate, measurement_covariance
 from pathcorr.cell import R_FEATURE_SENSOR, Cell, CorrectionPoint
 from pathcorr.errors import PlanningError
 from pathcorr.geometry import dof_indices, inverse, kuka_abc_from_rotation, skew
-from pathcorr.noise import motion_directions
+from pathcorr.noise import motion_directions, noise_figures
 from pathcorr.pipeline import Features, PointCorrections, estimation_problem
 from pathcorr.simulation.motion import FlyByPath
 from pathcorr.training import PointTraining
@@ -285,8 +285,7 @@ def _noise_form(cell: Cell, point: CorrectionPoint, training: PointTraining,
                 sigma_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(base (6, 6), motion (3, 3, 6, 6))`` of the eq. 8 noise of ``point`` (see
     :class:`FeatureTemplate`), with the noise figures :func:`correction_covariances` uses."""
-    rep = math.sqrt(2.0 / 3.0) * cell.measurement_robot.accuracy.repeatability
-    timing = math.hypot(cell.sensor.trigger_latency, cell.sensor.trigger_jitter)
+    rep, timing = noise_figures(cell)
     idx = dof_indices(point.dofs)
 
     def cov(speed: float, u: np.ndarray) -> np.ndarray:

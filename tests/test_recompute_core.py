@@ -29,6 +29,7 @@ from pathcorr.archive import (
 from pathcorr.archive.results import PIPELINE, outcome_result, read_outcome, read_tables, table_corrections
 from pathcorr.correction import CorrectionModel
 from pathcorr.errors import EstimationError, PlanningError, TrainingError
+from pathcorr.noise import cell_feature_noise
 from pathcorr.pipeline import process_run
 from pathcorr.recompute import (
     PointStats,
@@ -41,7 +42,6 @@ from pathcorr.recompute import (
     recompute_run,
     result_name,
     segment_sizes,
-    station_noise,
     summarise,
 )
 from pathcorr.training import train_from_samples
@@ -65,7 +65,7 @@ def plan(default_cell):
 @pytest.fixture(scope="module")
 def context(job, plan):
     names = tuple(p.name for p in job.cell.measurement.points)
-    return build_context(job.cell, "t0001", job.trainings, names, station_noise(job.cell), plan)
+    return build_context(job.cell, "t0001", job.trainings, names, cell_feature_noise(job.cell), plan)
 
 
 def _same(a, b) -> bool:
@@ -151,7 +151,7 @@ def test_a_new_training_gives_the_correction_law_of_that_training(default_cell, 
 
     other = run_job(default_cell, seed=2)  # another set-up: its training, its run
     names = tuple(p.name for p in default_cell.measurement.points)
-    ctx = build_context(default_cell, "t0002", other.trainings, names, station_noise(default_cell), plan)
+    ctx = build_context(default_cell, "t0002", other.trainings, names, cell_feature_noise(default_cell), plan)
     c = job.corrections
     got = recompute_run(ctx, EstimationSettings(), c.features, c.robot_offset).corrections.eq8
     for i, t in enumerate(other.trainings):  # eq. 8 written out: J (s0 - s) + J S (x - x0)
@@ -164,7 +164,7 @@ def test_a_new_training_gives_the_correction_law_of_that_training(default_cell, 
 
 def test_a_training_of_other_points_is_refused(job, plan):
     with pytest.raises(TrainingError, match="training t9 is of points"):
-        build_context(job.cell, "t9", job.trainings[:-1], ("A",) * 41, station_noise(job.cell), plan)
+        build_context(job.cell, "t9", job.trainings[:-1], ("A",) * 41, cell_feature_noise(job.cell), plan)
 
 
 def test_hold_is_the_planners_last_good_rule(job, plan):
