@@ -50,20 +50,22 @@ def exp_so3(w: np.ndarray) -> np.ndarray:
 def log_so3(R: np.ndarray) -> np.ndarray:
     """Rotation vectors (..., 3) in rad of rotation matrices (..., 3, 3); angle in [0, pi]."""
     R = np.asarray(R, dtype=float)
-    cos_t = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos_t)[..., None]
     vee = np.stack(
         [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
     )
+    cos_t = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
+    # atan2 keeps the angle precise at both ends, where arccos and arcsin lose digits.
+    theta = np.arctan2(0.5 * np.linalg.norm(vee, axis=-1), cos_t)[..., None]
     small = theta < 1e-6
     near_pi = np.pi - theta < 1e-4
     sin_t = np.where(small | near_pi, 1.0, np.sin(theta))
     out = np.where(small, 0.5 * vee * (1.0 + theta**2 / 6.0), theta / (2.0 * sin_t) * vee)
     if np.any(near_pi):
-        # Near pi: the axis from the symmetric part (its largest column), the sign from vee.
-        B = 0.5 * (0.5 * (R + np.swapaxes(R, -1, -2)) + np.eye(3))
-        k = np.argmax(np.diagonal(B, axis1=-2, axis2=-1), axis=-1)
-        axis = np.take_along_axis(B, k[..., None, None], axis=-2)[..., 0, :]
+        # Near pi vee vanishes: sym(R) - cos(t) I = (1 - cos(t)) a a^T exactly, so the axis
+        # is its largest column, normalised; the sign comes from vee.
+        A = 0.5 * (R + np.swapaxes(R, -1, -2)) - cos_t[..., None, None] * np.eye(3)
+        k = np.argmax(np.diagonal(A, axis1=-2, axis2=-1), axis=-1)
+        axis = np.take_along_axis(A, k[..., None, None], axis=-2)[..., 0, :]
         axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
         axis = np.where(np.sum(vee * axis, axis=-1, keepdims=True) < 0.0, -axis, axis)
         out = np.where(near_pi, theta * axis, out)
