@@ -71,7 +71,7 @@ def bench(n: int, repeats: int, rng: np.random.Generator) -> dict[str, float | s
         linear = gtsam_graph.assemble(gtsam_graph.prior_graph(problem, chain),
                                       gtsam_graph.measurement_factors(meas, lin, chain, n,
                                                                       everyone))
-        return linear, gtsam_graph.variable_index(linear)
+        return linear, gtsam.VariableIndex(linear)
 
     linear, index = build()
     solution = gtsam_graph.solve(linear, chain, ordering, index)

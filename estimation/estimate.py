@@ -29,6 +29,7 @@ from .model import (
     whitened_residual,
 )
 from .predict import predict_corrections
+from .predictive import predictive_norm
 from .prior import Chain
 from .problem import EstimationProblem, EstimationSettings
 from .robust import robust_weights
@@ -125,28 +126,6 @@ def _simplified_step(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np
     return solution.theta - step_theta, solution.deviations - step_dev
 
 
-def predictive_norm(meas: Measurements, residual: np.ndarray, weights: np.ndarray,
-                    cov: np.ndarray) -> np.ndarray:
-    """Leave-one-out (predictive) residual norm (M,) of each measured point.
-
-    A point whose measurement is precise compared to its priors pins its own estimate, so
-    its posterior residual stays small even when the measurement is wrong. The statistic
-    that sees it compares the measurement with what all *other* points predict: with the
-    point's hat block ``M = w W C W^T`` (``C`` its posterior covariance, ``w`` its robust
-    weight), the predictive residual ``e = (I - M)^-1 sqrt(w) r / sqrt(w)`` has covariance
-    ``V = I + M (I - M)^-1 / w`` (unit whitened noise) and the norm is ``sqrt(e^T V^-1 e)``;
-    for ``w = 1`` it is ``sqrt(r^T (I - M)^-1 r)``. Unused rows of ``W`` stay 0 throughout.
-    """
-    w = weights[:, None, None]
-    W = meas.W
-    M = w * (W @ cov[meas.index] @ np.swapaxes(W, -1, -2))
-    eye = np.eye(6)
-    A = eye - M
-    e = np.linalg.solve(A, residual[..., None])[..., 0]
-    V = eye + np.linalg.solve(np.swapaxes(A, -1, -2), np.swapaxes(M, -1, -2)).swapaxes(-1, -2) / w
-    return np.sqrt(np.maximum(np.einsum("mi,mi->m", e, np.linalg.solve(V, e[..., None])[..., 0]), 0.0))
-
-
 def _covariance(solution: graph.GraphSolution, chain: Chain, n: int, theta_lin: np.ndarray,
                 p_wobj: np.ndarray) -> tuple[JointBlocks, np.ndarray]:
     """Joint blocks and per-point correction covariances (N, 6, 6) of one factorisation."""
@@ -181,14 +160,14 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
     else:
         prior.check(problem)
     chain, ordering = prior.chain, prior.ordering
-    meas = whiten_measurements(problem)
+    meas = whiten_measurements(problem, prior.whitening(problem))
     everyone = np.arange(meas.index.size)
     theta_lin = np.zeros(6)
     weights = np.ones(meas.index.size)
     lin = linearise_measurements(meas, problem.p_wobj, theta_lin, weights)
     factors = graph.measurement_factors(meas, lin, chain, n, everyone)
     linear = graph.assemble(prior.graph, factors)
-    variable_index = graph.variable_index(linear)
+    variable_index = prior.variable_index(linear, meas.index)
     solution = graph.solve(linear, chain, ordering, variable_index)
     theta, deviations = solution.theta, solution.deviations
     previous = None  # whitened residual before the last simplified step

@@ -17,14 +17,14 @@ conditional of the Bayes net is ``d_k | d_{k+1}, theta``: no fill-in, linear in 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
 
 from pathcorr.errors import EstimationError
 
-from .model import LinearisedMeasurements, Measurements
+from .model import LinearisedMeasurements, Measurements, Whitening, whitening
 from .prior import Chain, build_chain, chain_rows
 from .problem import EstimationProblem
 
@@ -65,13 +65,33 @@ class PriorGraph:
 
     Built once by :func:`prepare_prior` and passed to every run's :func:`estimate`: the
     OU chain, the GTSAM prior graph (placement prior, chain priors and links) and the
-    elimination ordering. ``program`` holds the fields it was built from.
+    elimination ordering. ``program`` holds the fields it was built from. It also keeps the
+    whitening rows of the last run (:meth:`whitening`): a program measured with one training
+    has the same noise model run after run.
     """
 
     chain: Chain
     graph: gtsam.GaussianFactorGraph
     ordering: gtsam.Ordering
     program: tuple[np.ndarray, ...]
+    _rows: list[Whitening] = field(default_factory=list, repr=False, compare=False)
+    _index: list[tuple[np.ndarray, gtsam.VariableIndex]] = field(default_factory=list, repr=False,
+                                                                 compare=False)
+
+    def whitening(self, problem: EstimationProblem) -> Whitening:
+        """The whitening rows of ``problem``, kept from the last run while its noise model
+        (measured DOFs, covariances, training frames) stays the same."""
+        if not self._rows or not self._rows[0].fits(problem):
+            self._rows[:] = [whitening(problem)]
+        return self._rows[0]
+
+    def variable_index(self, graph: gtsam.GaussianFactorGraph,
+                       measured: np.ndarray) -> gtsam.VariableIndex:
+        """GTSAM's index of ``graph`` (this prior followed by the measurement factors of the
+        points ``measured``, in that order), kept while the measured points stay the same."""
+        if not self._index or not np.array_equal(self._index[0][0], measured):
+            self._index[:] = [(measured, gtsam.VariableIndex(graph))]
+        return self._index[0][1]
 
     def check(self, problem: EstimationProblem) -> None:
         """Raise :class:`EstimationError` unless ``problem`` has this prior's program fields."""
@@ -132,11 +152,6 @@ def assemble(prior: gtsam.GaussianFactorGraph,
     for factor in measurements:
         graph.push_back(factor)
     return graph
-
-
-def variable_index(graph: gtsam.GaussianFactorGraph) -> gtsam.VariableIndex:
-    """GTSAM's variable index of ``graph``, reusable for graphs of the same structure."""
-    return gtsam.VariableIndex(graph)
 
 
 def solve(graph: gtsam.GaussianFactorGraph, chain: Chain, ordering: gtsam.Ordering,

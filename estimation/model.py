@@ -21,7 +21,7 @@ import gtsam
 import numpy as np
 
 from pathcorr.errors import EstimationError
-from pathcorr.geometry import correction_between, correction_pose, exp_so3
+from pathcorr.geometry import correction_between, correction_pose, exp_so3, skew
 
 from .problem import EstimationProblem
 
@@ -34,15 +34,6 @@ def pose_from_theta(theta: np.ndarray) -> np.ndarray:
 def theta_from_pose(T: np.ndarray) -> np.ndarray:
     """Correction vector ``theta = [t, log R]`` (6,) of a pose correction ``T`` (4, 4)."""
     return correction_between(np.eye(4), T)
-
-
-def skew_batch(v: np.ndarray) -> np.ndarray:
-    """Cross-product matrices (..., 3, 3) of vectors (..., 3)."""
-    out = np.zeros(v.shape[:-1] + (3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
 
 
 def pose_correction(theta: np.ndarray, p_wobj: np.ndarray) -> np.ndarray:
@@ -67,7 +58,7 @@ def pose_correction_jacobian(theta: np.ndarray, p_wobj: np.ndarray) -> np.ndarra
     out = np.zeros(p_wobj.shape[:-1] + (6, 6))
     out[..., :3, :3] = np.eye(3)
     out[..., 3:, 3:] = np.eye(3)
-    out[..., :3, 3:] = -skew_batch(p_wobj @ R.T) @ J_left
+    out[..., :3, 3:] = -skew(p_wobj @ R.T) @ J_left
     return out
 
 
@@ -94,8 +85,28 @@ class Measurements:
     z: np.ndarray
 
 
-def whiten_measurements(problem: EstimationProblem) -> Measurements:
-    """Whitening rows of every measured point (grouped by trained-DOF pattern).
+@dataclass(frozen=True, eq=False)
+class Whitening:
+    """The measurement rows of one noise model: everything of :class:`Measurements` but ``z``.
+
+    ``W_own`` (M, 6, 6) is ``L^-1 P`` in each point's own axes; ``key`` holds the arrays it
+    was made from (measured DOFs, noise covariances, training frames).
+    """
+
+    index: np.ndarray
+    rows: np.ndarray
+    W_own: np.ndarray
+    W: np.ndarray
+    key: tuple[np.ndarray, np.ndarray, np.ndarray]
+
+    def fits(self, problem: EstimationProblem) -> bool:
+        """Whether ``problem`` has the noise model these rows were made from."""
+        return all(np.array_equal(a, b) for a, b in zip(
+            self.key, (problem.measured, problem.cov, problem.R_wobj_train), strict=True))
+
+
+def whitening(problem: EstimationProblem) -> Whitening:
+    """Whitening rows of every measured point of ``problem`` (grouped by trained-DOF pattern).
 
     In the point's own axes (``R_wobj_train``) the rows are ``L^-1 P``; ``W`` maps a
     work-object correction ``y`` through ``blockdiag(R, R)^T`` first.
@@ -118,10 +129,18 @@ def whiten_measurements(problem: EstimationProblem) -> Measurements:
                                   "not positive definite") from None
         k = np.arange(dofs.size)
         W_own[members[:, None, None], k[None, :, None], dofs[None, None, :]] = np.linalg.inv(L)
-    z = np.einsum("mij,mj->mi", W_own, problem.dx[index])
     R_train_wobj = np.swapaxes(problem.R_wobj_train[index], 1, 2)
     W = np.concatenate([W_own[:, :, :3] @ R_train_wobj, W_own[:, :, 3:] @ R_train_wobj], axis=2)
-    return Measurements(index=index, rows=rows, W=W, z=z)
+    return Whitening(index, rows, W_own, W, (measured, problem.cov, problem.R_wobj_train))
+
+
+def whiten_measurements(problem: EstimationProblem,
+                        rows: Whitening | None = None) -> Measurements:
+    """The whitened measurements of ``problem`` with the rows ``rows`` of its noise model
+    (:func:`whitening` of ``problem`` when None)."""
+    rows = whitening(problem) if rows is None else rows
+    z = np.einsum("mij,mj->mi", rows.W_own, problem.dx[rows.index])
+    return Measurements(index=rows.index, rows=rows.rows, W=rows.W, z=z)
 
 
 @dataclass(frozen=True)

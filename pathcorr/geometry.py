@@ -19,6 +19,8 @@ Conventions (see docs/architecture.md):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 DOF_NAMES: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
@@ -30,14 +32,22 @@ _EPS = 1e-12
 def skew(w: np.ndarray) -> np.ndarray:
     """Cross-product matrices (..., 3, 3) of vectors (..., 3): ``skew(a) @ b == cross(a, b)``."""
     w = np.asarray(w, dtype=float)
-    x, y, z = w[..., 0], w[..., 1], w[..., 2]
-    o = np.zeros_like(x)
-    return np.stack([np.stack([o, -z, y], -1), np.stack([z, o, -x], -1), np.stack([-y, x, o], -1)], -2)
+    out = np.zeros(w.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -w[..., 2], w[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = w[..., 2], -w[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -w[..., 1], w[..., 0]
+    return out
 
 
 def exp_so3(w: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) of rotation vectors ``w`` (..., 3) in rad (Rodrigues)."""
     w = np.asarray(w, dtype=float)
+    if w.ndim == 1:  # one vector, scalar math: the estimation calls this per iterate
+        theta = math.sqrt(float(w @ w))
+        a, b = (1.0, 0.5) if theta < 1e-8 else (math.sin(theta) / theta,
+                                               (1.0 - math.cos(theta)) / theta**2)
+        K = skew(w)
+        return np.eye(3) + a * K + b * (K @ K)
     theta = np.linalg.norm(w, axis=-1)[..., None, None]
     K = skew(w)
     small = theta < 1e-8

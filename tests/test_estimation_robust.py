@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from estimation import EstimationSettings, estimate
+from estimation.model import whiten_measurements
 from estimation.synthetic import make_layout, sample
 
 DRAWS = 30
@@ -55,3 +56,22 @@ def test_outliers_are_flagged_and_do_not_spoil_the_rest(runs, loss):
 def test_without_robust_loss_outliers_do_spoil_the_rest(runs):
     clean, corrupted, _ = others_rms(runs, EstimationSettings(robust="none"))
     assert corrupted > 1.5 * clean
+
+
+def test_outlier_statistic_is_the_leave_one_out_residual():
+    """The predictive norm of a point equals its residual against the estimate made without
+    it, in the metric of that prediction's covariance plus the measurement noise."""
+    rng = np.random.default_rng(5)
+    problem, _ = sample(rng, make_layout(40, rotations=True))
+    settings = EstimationSettings(robust="none")
+    full = estimate(problem, settings)
+    meas = whiten_measurements(problem)
+    for m in rng.choice(meas.index.size, 6, replace=False):
+        i = int(meas.index[m])
+        without = estimate(dataclasses.replace(problem, valid=problem.valid & (np.arange(40) != i)),
+                           settings)
+        W = meas.W[m, :meas.rows[m]]
+        e = W @ without.corrections[i] - meas.z[m, :meas.rows[m]]
+        V = np.eye(meas.rows[m]) + W @ without.cov[i] @ W.T
+        np.testing.assert_allclose(full.whitened_residual[i], np.sqrt(e @ np.linalg.solve(V, e)),
+                                   rtol=1e-4)

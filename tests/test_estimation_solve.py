@@ -89,7 +89,7 @@ def test_selected_inverse_equals_gtsam_marginals(run):
         gtsam_graph.prior_graph(problem, chain),
         gtsam_graph.measurement_factors(meas, lin, chain, n, np.arange(meas.index.size)))
     solution = gtsam_graph.solve(linear, chain, gtsam_graph.elimination_ordering(n),
-                                 gtsam_graph.variable_index(linear))
+                                 gtsam.VariableIndex(linear))
     joint = joint_blocks(square_root_blocks(solution.bayes_net, n), chain)
     marginals = gtsam.Marginals(linear, solution.bayes_net.optimize())
     close(joint.T, marginals.marginalCovariance(n))

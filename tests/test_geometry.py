@@ -99,6 +99,9 @@ def test_exp_log_so3_match_scipy(w):
     R_ref = Rotation.from_rotvec(w).as_matrix()
     np.testing.assert_allclose(exp_so3(w), R_ref, atol=1e-14)
     np.testing.assert_allclose(log_so3(R_ref), w, atol=1e-10)
+    # One vector takes the scalar path, a stack the vectorised one: the same rotations.
+    np.testing.assert_allclose(exp_so3(np.stack([w, -w, 1e-9 * w]))[0], exp_so3(w), atol=1e-15)
+    np.testing.assert_allclose(exp_so3(np.stack([w, 1e-9 * w]))[1], exp_so3(1e-9 * w), atol=1e-15)
 
 
 @PROPERTY

@@ -1,0 +1,117 @@
+"""Leave-one-out (predictive) residuals of the measured points: the outlier statistic.
+
+A point whose measurement is precise compared to its priors pins its own estimate, so its
+posterior residual stays small even when the measurement is wrong. The statistic that sees
+it compares the measurement with what all *other* points predict. With the point's
+whitening rows ``W`` (6, 6; unused rows 0), its posterior correction covariance ``C``, its
+robust weight ``w`` and whitened residual ``r``, the hat block is ``M = w W C W^T``; with
+``A = I - M`` the predictive residual ``e = A^-1 r`` has covariance
+``V = I + M A^-1 / w = I + (A^-1 - I) / w`` (unit whitened noise), and the norm is
+``sqrt(e^T V^-1 e)``; for ``w = 1`` it is ``sqrt(r^T A^-1 r)``. ``A`` and ``V`` are
+symmetric positive definite (the eigenvalues of ``M`` lie in [0, 1)): two 6x6 Cholesky
+factorisations per point, compiled with numba (numpy's batched 6x6 solves cost several
+times more at N = 500).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from .model import Measurements
+
+
+@numba.njit(cache=True)
+def _cholesky(A: np.ndarray, L: np.ndarray) -> None:
+    """Lower Cholesky factor ``L`` of a symmetric positive definite 6x6 ``A``."""
+    for j in range(6):
+        acc = A[j, j]
+        for m in range(j):
+            acc -= L[j, m] * L[j, m]
+        L[j, j] = np.sqrt(acc)
+        for i in range(j + 1, 6):
+            acc = A[i, j]
+            for m in range(j):
+                acc -= L[i, m] * L[j, m]
+            L[i, j] = acc / L[j, j]
+
+
+@numba.njit(cache=True)
+def _solve(L: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out = (L L^T)^-1 b`` by forward and back substitution."""
+    for i in range(6):
+        acc = b[i]
+        for m in range(i):
+            acc -= L[i, m] * out[m]
+        out[i] = acc / L[i, i]
+    for i in range(5, -1, -1):
+        acc = out[i]
+        for m in range(i + 1, 6):
+            acc -= L[m, i] * out[m]
+        out[i] = acc / L[i, i]
+
+
+@numba.njit(cache=True)
+def _predictive_norms(W: np.ndarray, cov: np.ndarray, index: np.ndarray, weights: np.ndarray,
+                      residual: np.ndarray, out: np.ndarray) -> None:
+    WC = np.empty((6, 6))
+    A = np.empty((6, 6))
+    L = np.empty((6, 6))
+    A_inv = np.empty((6, 6))
+    V = np.empty((6, 6))
+    unit = np.empty(6)
+    column = np.empty(6)
+    e = np.empty(6)
+    y = np.empty(6)
+    for p in range(W.shape[0]):
+        w = weights[p]
+        C = cov[index[p]]
+        for i in range(6):
+            for j in range(6):
+                acc = 0.0
+                for m in range(6):
+                    acc += W[p, i, m] * C[m, j]
+                WC[i, j] = acc
+        for i in range(6):
+            for j in range(i + 1):
+                acc = 0.0
+                for m in range(6):
+                    acc += WC[i, m] * W[p, j, m]
+                A[i, j] = A[j, i] = (1.0 if i == j else 0.0) - w * acc
+        _cholesky(A, L)
+        for j in range(6):
+            unit[:] = 0.0
+            unit[j] = 1.0
+            _solve(L, unit, column)
+            A_inv[:, j] = column
+        # M = I - A, so M A^-1 = A^-1 - I and V = I + (A^-1 - I) / w.
+        for i in range(6):
+            acc = 0.0
+            for j in range(6):
+                a_ij = 0.5 * (A_inv[i, j] + A_inv[j, i])
+                acc += a_ij * residual[p, j]
+                V[i, j] = (1.0 if i == j else 0.0) + (a_ij - (1.0 if i == j else 0.0)) / w
+            e[i] = acc
+        _cholesky(V, L)
+        _solve(L, e, y)
+        acc = 0.0
+        for i in range(6):
+            acc += e[i] * y[i]
+        out[p] = np.sqrt(max(acc, 0.0))
+
+
+def predictive_norm(meas: Measurements, residual: np.ndarray, weights: np.ndarray,
+                    cov: np.ndarray) -> np.ndarray:
+    """Predictive residual norm (M,) of each measured point (see the module docstring).
+
+    Args:
+        meas: the whitened measurement rows (M points).
+        residual: (M, 6) whitened residuals of the estimate at the measured points.
+        weights: (M,) robust weights in (0, 1] of the solve that gave ``cov``.
+        cov: (N, 6, 6) posterior correction covariances of all points (m, rad).
+    """
+    out = np.empty(meas.index.size)
+    _predictive_norms(np.ascontiguousarray(meas.W), np.ascontiguousarray(cov), meas.index,
+                      np.ascontiguousarray(weights, dtype=float),
+                      np.ascontiguousarray(residual, dtype=float), out)
+    return out
