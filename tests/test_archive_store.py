@@ -14,9 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zarr
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
+from zarr.codecs import BytesCodec
 
 from pathcorr.archive.store import (
     COMPLETE,
@@ -73,6 +75,29 @@ def test_any_node_round_trips_bit_for_bit(shared, arrays, attrs):
     assert all(_same_bits(back.arrays[k], np.asarray(v)) for k, v in arrays.items())
     assert back.attrs == attrs
     assert archive.head(path).status == COMPLETE
+
+
+@settings(max_examples=20, deadline=None)
+@given(a=_ARRAYS)
+def test_uncompressed_arrays_are_stored_as_zarr_itself_stores_them(tmp_path_factory, a):
+    """The store writes small arrays' metadata and chunk itself: the files must be those
+    zarr's own array API writes for the same array (and zarr must read them back)."""
+    root = tmp_path_factory.mktemp("z")
+    open_archive(root / "a", mode="a").write_node("n", Node({"x": a}))
+    fill = np.nan if a.dtype.kind == "f" else (False if a.dtype.kind == "b" else 0)
+    ref = zarr.create_array(root / "ref", shape=a.shape, dtype=a.dtype, chunks=tuple(max(1, n) for n in a.shape),
+                            fill_value=fill, compressors=None, filters=None,
+                            serializer=BytesCodec(endian="little"), zarr_format=3,
+                            chunk_key_encoding={"name": "default", "separator": "/"},
+                            config={"write_empty_chunks": True})
+    ref[...] = a
+    ours = sorted(p.relative_to(root / "a/n/x") for p in (root / "a/n/x").rglob("*") if p.is_file())
+    theirs = sorted(p.relative_to(root / "ref") for p in (root / "ref").rglob("*") if p.is_file())
+    assert ours == theirs
+    for rel in ours:
+        mine, zarrs = (root / "a/n/x" / rel).read_bytes(), (root / "ref" / rel).read_bytes()
+        assert mine == zarrs if rel.name != "zarr.json" else json.loads(mine) == json.loads(zarrs)
+    assert _same_bits(zarr.open_array(root / "a/n/x", mode="r")[...], a)
 
 
 def test_nan_payloads_and_large_compressed_arrays_round_trip(archive, tmp_path):

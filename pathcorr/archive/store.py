@@ -5,7 +5,9 @@ written once and never changed afterwards (docs/archive.md):
 
 1. *claim*: the group's ``zarr.json`` is created exclusively, carrying a random writer token
    that is read back, so two writers can never both own one node;
-2. the arrays' metadata, then their chunks, are written (concurrently);
+2. the arrays' metadata, then their chunks, are written (concurrently; an uncompressed
+   array's ``zarr.json`` and its one chunk go straight to the store, byte for byte what
+   zarr writes, which costs a fraction of zarr's array machinery);
 3. child nodes, each complete on its own, are written;
 4. *complete*: the group's ``zarr.json`` is replaced in one write by one that also holds the
    completion record ``pathcorr_complete``: per array its shape, dtype and CRC-32.
@@ -19,6 +21,7 @@ the node and the array.
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import re
 import uuid
@@ -143,25 +146,46 @@ def _prepare(path: str, name: str, a: object) -> np.ndarray:
     return a.astype(a.dtype.newbyteorder("<"), order="C", copy=False)
 
 
+def _compressed(shape: tuple[int, ...] | list[int], dtype: np.dtype) -> bool:
+    return int(np.prod(shape)) * dtype.itemsize >= COMPRESS_MIN_BYTES
+
+
 def _array_metadata(a: np.ndarray) -> ArrayV3Metadata:
     """zarr v3 metadata of a one-chunk array; large arrays blosc-compressed."""
+    return _metadata(a.shape, a.dtype.name)
+
+
+@functools.lru_cache(maxsize=256)
+def _metadata(shape: tuple[int, ...], dtype_name: str) -> ArrayV3Metadata:
+    dtype = np.dtype(dtype_name)
     codecs: list[dict[str, Any]] = [{"name": "bytes", "configuration": {"endian": "little"}}]
-    if a.nbytes >= COMPRESS_MIN_BYTES:
+    if _compressed(shape, dtype):
         codecs.append(BloscCodec(cname="lz4", clevel=5, shuffle="shuffle",
-                                 typesize=a.dtype.itemsize).to_dict())
-    fill = "NaN" if a.dtype.kind == "f" else (False if a.dtype.kind == "b" else 0)
+                                 typesize=dtype.itemsize).to_dict())
+    fill = "NaN" if dtype.kind == "f" else (False if dtype.kind == "b" else 0)
     return ArrayV3Metadata.from_dict({
         "zarr_format": 3,
         "node_type": "array",
-        "shape": list(a.shape),
-        "data_type": a.dtype.name,
+        "shape": list(shape),
+        "data_type": dtype_name,
         "chunk_grid": {"name": "regular",
-                       "configuration": {"chunk_shape": [max(1, s) for s in a.shape]}},
+                       "configuration": {"chunk_shape": [max(1, s) for s in shape]}},
         "chunk_key_encoding": {"name": "default", "configuration": {"separator": "/"}},
         "fill_value": fill,
         "codecs": codecs,
         "attributes": {},
     })
+
+
+@functools.lru_cache(maxsize=256)
+def _metadata_doc(shape: tuple[int, ...], dtype_name: str) -> bytes:
+    """The ``zarr.json`` bytes zarr writes for :func:`_metadata` (zarr's own serialisation)."""
+    return _metadata(shape, dtype_name).to_buffer_dict(default_buffer_prototype())["zarr.json"].to_bytes()
+
+
+def _chunk_key(path: str, ndim: int) -> str:
+    """Key of the one chunk of an ``ndim``-dimensional array at ``path`` (default encoding, '/')."""
+    return f"{path}/c" + "/0" * ndim
 
 
 def _make_store(url: str | Path | Store, read_only: bool) -> tuple[Store, str]:
@@ -293,8 +317,13 @@ class ArchiveStore:
 
     async def _read_array(self, path: str, name: str, spec: Mapping[str, Any]) -> np.ndarray:
         try:
-            arr = await za.open_array(store=self._store, path=f"{path}/{name}", mode="r", zarr_format=3)
-            a = np.asarray(await arr.getitem(...))
+            dtype = np.dtype(spec["dtype"]).newbyteorder("<")
+            if _compressed(spec["shape"], dtype):
+                arr = await za.open_array(store=self._store, path=f"{path}/{name}", mode="r",
+                                          zarr_format=3)
+                a = np.asarray(await arr.getitem(...))
+            else:
+                a = await self._read_raw(f"{path}/{name}", tuple(spec["shape"]), dtype)
         except _ERRORS as exc:
             raise ArchiveError(f"{self.label}: {path}: array {name!r} is unreadable "
                                f"({type(exc).__name__}: {exc})") from exc
@@ -302,6 +331,28 @@ class ArchiveStore:
             raise ArchiveError(f"{self.label}: {path}: array {name!r} is corrupt (its data do not "
                                "match the completion record)")
         return a
+
+    async def _read_raw(self, path: str, shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
+        """An uncompressed one-chunk array straight from its chunk (the ``bytes`` codec alone),
+        its ``zarr.json`` checked to be the one this store writes for it."""
+        size, prototype = int(np.prod(shape)), default_buffer_prototype()
+        meta, chunk = await asyncio.gather(
+            self._store.get(_key(path), prototype=prototype),
+            self._store.get(_chunk_key(path, len(shape)), prototype=prototype) if size else asyncio.sleep(0))
+        if meta is None:
+            raise KeyError("its zarr.json is missing")
+        expected = _metadata_doc(shape, dtype.name)
+        if meta.to_bytes() != expected and json.loads(meta.to_bytes()) != json.loads(expected):
+            raise ValueError(f"its zarr.json does not describe a one-chunk {dtype.name} array of "
+                             f"shape {list(shape)}")
+        if size == 0:
+            return np.zeros(shape, dtype)
+        if chunk is None:
+            raise KeyError("its chunk is missing")
+        data = chunk.to_bytes()
+        if len(data) != size * dtype.itemsize:
+            raise ValueError(f"its chunk holds {len(data)} bytes, expected {size * dtype.itemsize}")
+        return np.frombuffer(data, dtype=dtype).reshape(shape)
 
     # ------------------------------------------------------------------ writing
     def write_node(self, path: str, node: Node, children: Mapping[str, Node] | None = None) -> None:
@@ -352,13 +403,23 @@ class ArchiveStore:
         attrs = {**attrs, WRITER_ATTR: uuid.uuid4().hex}
         await self._ensure_parents(path)
         await self._claim(path, attrs)
-        if arrays:
-            nodes = {f"{path}/{n}": _array_metadata(a) for n, a in arrays.items()}
+        packed = {n: a for n, a in arrays.items() if _compressed(a.shape, a.dtype)}
+        if packed:
+            nodes = {f"{path}/{n}": _array_metadata(a) for n, a in packed.items()}
             made = {k: v async for k, v in za.create_hierarchy(store=self._store, nodes=nodes)}
             await asyncio.gather(*(
                 made[f"{path}/{n}"].with_config({"write_empty_chunks": True}).setitem(..., a)
-                for n, a in arrays.items()
+                for n, a in packed.items()
             ))
+        # Uncompressed arrays (nearly all): zarr's metadata document, then the chunk as the
+        # ``bytes`` codec makes it (the C-ordered little-endian bytes), written directly.
+        raw = {n: a for n, a in arrays.items() if n not in packed}
+        prototype = default_buffer_prototype()
+        await asyncio.gather(*(self._store.set(_key(f"{path}/{n}"), prototype.buffer.from_bytes(
+            _metadata_doc(a.shape, a.dtype.name))) for n, a in raw.items()))
+        await asyncio.gather(*(self._store.set(_chunk_key(f"{path}/{n}", a.ndim),
+                                               prototype.buffer.from_bytes(a.tobytes()))
+                               for n, a in raw.items() if a.size))
         await asyncio.gather(*(self._write(f"{path}/{rel}", {"": part})
                                for rel, part in parts.items() if rel))
         record = {n: {"shape": list(a.shape), "dtype": a.dtype.name, "crc32": _crc(a)}
