@@ -85,7 +85,8 @@ def test_uncompressed_arrays_are_stored_as_zarr_itself_stores_them(tmp_path_fact
     root = tmp_path_factory.mktemp("z")
     open_archive(root / "a", mode="a").write_node("n", Node({"x": a}))
     fill = np.nan if a.dtype.kind == "f" else (False if a.dtype.kind == "b" else 0)
-    ref = zarr.create_array(root / "ref", shape=a.shape, dtype=a.dtype, chunks=tuple(max(1, n) for n in a.shape),
+    ref = zarr.create_array(root / "ref", shape=a.shape, dtype=a.dtype,
+                            chunks=tuple(max(1, n) for n in a.shape),
                             fill_value=fill, compressors=None, filters=None,
                             serializer=BytesCodec(endian="little"), zarr_format=3,
                             chunk_key_encoding={"name": "default", "separator": "/"},

@@ -188,6 +188,27 @@ def _chunk_key(path: str, ndim: int) -> str:
     return f"{path}/c" + "/0" * ndim
 
 
+def _decode_raw(meta: Buffer | None, chunk: Buffer | None, shape: tuple[int, ...],
+                dtype: np.dtype) -> np.ndarray:
+    """An uncompressed one-chunk array from its ``zarr.json`` (checked to be the one this store
+    writes for it) and its chunk (the ``bytes`` codec alone: C-ordered little-endian bytes)."""
+    if meta is None:
+        raise KeyError("its zarr.json is missing")
+    expected = _metadata_doc(shape, dtype.name)
+    if meta.to_bytes() != expected and json.loads(meta.to_bytes()) != json.loads(expected):
+        raise ValueError(f"its zarr.json does not describe a one-chunk {dtype.name} array of shape "
+                         f"{list(shape)}")
+    size = int(np.prod(shape))
+    if size == 0:
+        return np.zeros(shape, dtype)
+    if chunk is None:
+        raise KeyError("its chunk is missing")
+    data = chunk.to_bytes()
+    if len(data) != size * dtype.itemsize:
+        raise ValueError(f"its chunk holds {len(data)} bytes, expected {size * dtype.itemsize}")
+    return np.frombuffer(data, dtype=dtype).reshape(shape)
+
+
 def _make_store(url: str | Path | Store, read_only: bool) -> tuple[Store, str]:
     """A zarr store for a directory, a store URL (``memory://``, ``s3://``, ...) or a store."""
     if isinstance(url, Store):
@@ -312,18 +333,27 @@ class ArchiveStore:
                 raise ArchiveError(f"{self.label}: {path}: "
                                    + unknown_choice("array", name, tuple(head.arrays)))
         selected = tuple(n for n in selected if n not in skip)
-        arrays = await asyncio.gather(*(self._read_array(path, n, head.arrays[n]) for n in selected))
+        specs = head.arrays
+        raw = [n for n in selected if not _compressed(specs[n]["shape"], np.dtype(specs[n]["dtype"]))]
+        keys = [k for n in raw
+                for k in (_key(f"{path}/{n}"), _chunk_key(f"{path}/{n}", len(specs[n]["shape"])))]
+        got = iter(await self._get_many(keys))
+        docs = {n: (next(got), next(got)) for n in raw}
+        arrays = await asyncio.gather(*(self._read_array(path, n, head.arrays[n], docs.get(n))
+                                        for n in selected))
         return Node(dict(zip(selected, arrays, strict=True)), head.attrs)
 
-    async def _read_array(self, path: str, name: str, spec: Mapping[str, Any]) -> np.ndarray:
+    async def _read_array(self, path: str, name: str, spec: Mapping[str, Any],
+                          raw: tuple[Buffer | None, Buffer | None] | None) -> np.ndarray:
+        """One array: decoded from its ``raw`` (metadata, chunk) when uncompressed, else by zarr."""
         try:
             dtype = np.dtype(spec["dtype"]).newbyteorder("<")
-            if _compressed(spec["shape"], dtype):
+            if raw is None:
                 arr = await za.open_array(store=self._store, path=f"{path}/{name}", mode="r",
                                           zarr_format=3)
                 a = np.asarray(await arr.getitem(...))
             else:
-                a = await self._read_raw(f"{path}/{name}", tuple(spec["shape"]), dtype)
+                a = _decode_raw(*raw, tuple(spec["shape"]), dtype)
         except _ERRORS as exc:
             raise ArchiveError(f"{self.label}: {path}: array {name!r} is unreadable "
                                f"({type(exc).__name__}: {exc})") from exc
@@ -332,27 +362,32 @@ class ArchiveStore:
                                "match the completion record)")
         return a
 
-    async def _read_raw(self, path: str, shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
-        """An uncompressed one-chunk array straight from its chunk (the ``bytes`` codec alone),
-        its ``zarr.json`` checked to be the one this store writes for it."""
-        size, prototype = int(np.prod(shape)), default_buffer_prototype()
-        meta, chunk = await asyncio.gather(
-            self._store.get(_key(path), prototype=prototype),
-            self._store.get(_chunk_key(path, len(shape)), prototype=prototype) if size else asyncio.sleep(0))
-        if meta is None:
-            raise KeyError("its zarr.json is missing")
-        expected = _metadata_doc(shape, dtype.name)
-        if meta.to_bytes() != expected and json.loads(meta.to_bytes()) != json.loads(expected):
-            raise ValueError(f"its zarr.json does not describe a one-chunk {dtype.name} array of "
-                             f"shape {list(shape)}")
-        if size == 0:
-            return np.zeros(shape, dtype)
-        if chunk is None:
-            raise KeyError("its chunk is missing")
-        data = chunk.to_bytes()
-        if len(data) != size * dtype.itemsize:
-            raise ValueError(f"its chunk holds {len(data)} bytes, expected {size * dtype.itemsize}")
-        return np.frombuffer(data, dtype=dtype).reshape(shape)
+    async def _get_many(self, keys: list[str]) -> list[Buffer | None]:
+        """The values of ``keys`` (None where absent): in one worker thread when the store has
+        synchronous access (local and memory stores: one thread hop, not one per key)."""
+        prototype = default_buffer_prototype()
+        get_sync = getattr(self._store, "get_sync", None)
+        if get_sync is None:
+            return list(await asyncio.gather(*(self._store.get(k, prototype=prototype) for k in keys)))
+
+        def read() -> list[Buffer | None]:
+            out = []
+            for k in keys:
+                try:
+                    out.append(get_sync(k, prototype=prototype))
+                except FileNotFoundError:
+                    out.append(None)
+            return out
+        return await asyncio.to_thread(read) if keys else []
+
+    async def _set_many(self, items: list[tuple[str, bytes]]) -> None:
+        """Write ``(key, bytes)`` pairs: in one worker thread when the store has synchronous access."""
+        prototype = default_buffer_prototype()
+        set_sync = getattr(self._store, "set_sync", None)
+        if set_sync is None:
+            await asyncio.gather(*(self._store.set(k, prototype.buffer.from_bytes(v)) for k, v in items))
+        elif items:
+            await asyncio.to_thread(lambda: [set_sync(k, prototype.buffer.from_bytes(v)) for k, v in items])
 
     # ------------------------------------------------------------------ writing
     def write_node(self, path: str, node: Node, children: Mapping[str, Node] | None = None) -> None:
@@ -414,12 +449,10 @@ class ArchiveStore:
         # Uncompressed arrays (nearly all): zarr's metadata document, then the chunk as the
         # ``bytes`` codec makes it (the C-ordered little-endian bytes), written directly.
         raw = {n: a for n, a in arrays.items() if n not in packed}
-        prototype = default_buffer_prototype()
-        await asyncio.gather(*(self._store.set(_key(f"{path}/{n}"), prototype.buffer.from_bytes(
-            _metadata_doc(a.shape, a.dtype.name))) for n, a in raw.items()))
-        await asyncio.gather(*(self._store.set(_chunk_key(f"{path}/{n}", a.ndim),
-                                               prototype.buffer.from_bytes(a.tobytes()))
-                               for n, a in raw.items() if a.size))
+        await self._set_many([(_key(f"{path}/{n}"), _metadata_doc(a.shape, a.dtype.name))
+                              for n, a in raw.items()]
+                             + [(_chunk_key(f"{path}/{n}", a.ndim), a.tobytes())
+                                for n, a in raw.items() if a.size])
         await asyncio.gather(*(self._write(f"{path}/{rel}", {"": part})
                                for rel, part in parts.items() if rel))
         record = {n: {"shape": list(a.shape), "dtype": a.dtype.name, "crc32": _crc(a)}
