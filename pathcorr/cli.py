@@ -9,8 +9,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
 from pathcorr.errors import PathcorrError
+
+if TYPE_CHECKING:
+    from pathcorr.cell import Cell
 
 
 def _cell_show(args: argparse.Namespace) -> int:
@@ -42,9 +46,27 @@ def _run(args: argparse.Namespace) -> int:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(run_json(result), fh, indent=1)
         print(f"\nwrote {args.json}")
-    if args.archive:
-        print(f"\n{_archive_job(result, args.archive)}")
+    archive = _archive_path(args, result.cell)
+    if archive is not None:
+        print(f"\n{_archive_job(result, archive)}")
     return 0
+
+
+DEFAULT_ARCHIVE_DIR = "pathcorr-archive"
+"""Directory under the working directory that holds one archive per cell by default."""
+
+
+def _archive_path(args: argparse.Namespace, cell: Cell) -> str | None:
+    """Where ``run`` / ``serve`` archive: ``--archive``, else ``pathcorr-archive/<cell name>.zarr``
+    under the working directory; None with ``--no-archive``."""
+    import re
+    from pathlib import Path
+
+    if args.no_archive:
+        return None
+    if args.archive:
+        return args.archive
+    return str(Path.cwd() / DEFAULT_ARCHIVE_DIR / (re.sub(r"[^A-Za-z0-9_.-]", "-", cell.name) + ".zarr"))
 
 
 def _archive_job(result, path: str) -> str:
@@ -129,15 +151,16 @@ def _serve(args: argparse.Namespace) -> int:
     cell = load_cell(args.cell)
     iface = cell.interface
     device = args.serial or (iface.serial_device if iface.transport == "serial" else "")
-    on_run = None
-    if args.archive:
+    on_run, archive = None, _archive_path(args, cell)
+    if archive is not None:
         from pathlib import Path
 
         from pathcorr.archive import open_archive
         from pathcorr.archive.station import StationArchive
 
-        on_run = StationArchive(open_archive(args.archive, mode="a"), cell,
+        on_run = StationArchive(open_archive(archive, mode="a"), cell,
                                 Path(cell.source).read_text(encoding="utf-8")).record
+        print(f"pathcorr serve: archiving trainings and runs in {archive}", flush=True)
     station = Station(cell, SimulatedSensor(cell, args.seed), on_run=on_run)
     return run_server(station, iface, args.host or iface.host, iface.port if args.port is None else args.port,
                       device, announce=lambda line: print(f"pathcorr serve: listening on {line}", flush=True))
@@ -204,6 +227,15 @@ def _study(args: argparse.Namespace) -> int:
     return main(argv)
 
 
+def _archive_options(parser: argparse.ArgumentParser, what: str) -> None:
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--archive", default=None, metavar="PATH",
+                       help=f"{what} in the zarr archive at PATH (a directory or store URL; created if "
+                            f"missing). Default: {DEFAULT_ARCHIVE_DIR}/<cell name>.zarr in the working "
+                            "directory")
+    where.add_argument("--no-archive", action="store_true", help="archive nothing")
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pathcorr", description="Offline path correction for robot cells with a laser stripe sensor."
@@ -226,9 +258,7 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--motion", choices=("flyby", "stop"), default="flyby",
                      help="measurement motion: fly-by (approximate positioning) or stop-and-go")
     run.add_argument("--json", default=None, metavar="FILE", help="also write the run as JSON")
-    run.add_argument("--archive", default=None, metavar="PATH",
-                     help="also archive the cell, the training and the run in the zarr archive at PATH "
-                          "(a directory or store URL; created if missing). Default: nothing is archived")
+    _archive_options(run, "archive the cell, the training and the run")
     run.set_defaults(func=_run)
     runs = sub.add_parser("runs", help="list or show the runs of an archive").add_subparsers(
         dest="action", required=True, metavar="ACTION"
@@ -276,8 +306,7 @@ def _build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--serial", default=None, metavar="DEVICE",
                        help="also serve this serial device (default: the cell's, if its transport is serial)")
     serve.add_argument("--seed", type=int, default=None, help="simulator seed (default: the cell's seed)")
-    serve.add_argument("--archive", default=None, metavar="DIR",
-                       help="archive the cell, every training set and every finished run here (zarr)")
+    _archive_options(serve, "archive the cell, every training set and every finished run")
     serve.set_defaults(func=_serve)
     sim = sub.add_parser("robot-sim", help="run a robot of the cell against a running server: the "
                          "measurement robot trains and measures, an application robot gets its corrections")

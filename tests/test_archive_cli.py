@@ -80,7 +80,7 @@ def test_runs_errors_are_one_line_and_exit_code_1(archived, capsys, argv, messag
     assert err.startswith("pathcorr: error: archive ") and message in err and err.count("\n") == 1
 
 
-def test_run_archives_only_when_asked(tmp_path, capsys):
+def test_run_archives_by_default_or_where_asked(tmp_path, monkeypatch, capsys, default_cell):
     root = tmp_path / "runs"
     assert main(["run", "--seed", "1", "--archive", str(root)]) == 0
     out = capsys.readouterr().out
@@ -88,6 +88,13 @@ def test_run_archives_only_when_asked(tmp_path, capsys):
     assert f"archived run {info.run_id} (training t0001, cell c0001) in {root}" in out
     run = read_run(open_archive(root), info.run_id)
     assert run.workobject_id == "sim-seed1" and run.settings["seed"] == 1 and run.profiles.shape[0] == 42
+    # Without --archive: one archive per cell under the working directory; --no-archive: none.
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "--seed", "2"]) == 0 and main(["run", "--seed", "3", "--no-archive"]) == 0
+    default = tmp_path / "pathcorr-archive" / f"{default_cell.name}.zarr"
+    assert [r.workobject_id for r in list_runs(open_archive(default))] == ["sim-seed2"]
+    assert f"in {default}" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main(["run", "--help"])
-    assert "Default: nothing is archived" in capsys.readouterr().out
+    assert "Default: pathcorr-archive/<cell name>.zarr in the working directory" in " ".join(
+        capsys.readouterr().out.split())

@@ -5,7 +5,7 @@ the measurement robot (training and one fly-by measurement run), then the three
 application robots at once. Truth: what ``pathcorr run`` computes for the same cell and
 seed (its job run in-process, exact float64 poses and offsets): the corrections the robots
 received equal its tables to float32 wire precision; and the corrected paths are closer to
-the simulator's truth than the uncorrected ones.
+the simulator's truth than the uncorrected ones; the server archived the run by default.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pathcorr.archive import list_runs, open_archive
 from pathcorr.job import run_job
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,7 +36,7 @@ def cli(*args: str) -> list[str]:
 
 
 def start_server(log: Path) -> tuple[subprocess.Popen, int]:
-    proc = subprocess.Popen(cli("serve", "--port", "0", "--seed", str(SEED)), cwd=ROOT, text=True,
+    proc = subprocess.Popen(cli("serve", "--port", "0", "--seed", str(SEED)), cwd=log.parent, text=True,
                             stdout=subprocess.PIPE, stderr=log.open("w"))
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
@@ -98,3 +99,6 @@ def test_server_and_four_robot_processes(tmp_path, default_cell, reference):
             applied = np.array([r["applied"] for r in program["rows"]])
             assert np.sqrt(np.mean(after[applied] ** 2)) < np.sqrt(np.mean(before[applied] ** 2))
     assert os.path.getsize(tmp_path / "server.log") > 0
+    # The server archived the training and the run by default, under its working directory.
+    (run,) = list_runs(open_archive(tmp_path / "pathcorr-archive" / f"{default_cell.name}.zarr"))
+    assert run.workobject_id == "WO-0001" and run.status == "complete"

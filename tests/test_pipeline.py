@@ -102,7 +102,7 @@ def test_fig3_tilted_sensor_gives_opposite_slopes(cell):
 
 def test_cli_run_writes_the_documented_json(tmp_path, capsys):
     out = tmp_path / "run.json"
-    assert main(["run", "--seed", "3", "--json", str(out)]) == 0
+    assert main(["run", "--seed", "3", "--json", str(out), "--no-archive"]) == 0
     text = capsys.readouterr().out
     assert "paper eq. 8 (compensated)" in text and "S01" in text
     data = json.loads(out.read_text())
@@ -116,7 +116,7 @@ def test_cli_run_writes_the_documented_json(tmp_path, capsys):
 
 
 def test_cli_run_same_seed_same_report(capsys):
-    main(["run", "--seed", "5"])
+    main(["run", "--seed", "5", "--no-archive"])
     a = capsys.readouterr().out
-    main(["run", "--seed", "5"])
+    main(["run", "--seed", "5", "--no-archive"])
     assert capsys.readouterr().out == a
