@@ -40,7 +40,7 @@ class SquareRootBlocks:
     S_T: np.ndarray
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath={"reassoc", "contract"})
 def _scatter(rows: np.ndarray, cols: np.ndarray, values: np.ndarray, R: np.ndarray,
              S_next: np.ndarray, S_T: np.ndarray) -> None:
     n = S_T.shape[0]
@@ -74,7 +74,7 @@ def square_root_blocks(bayes_net: gtsam.GaussianBayesNet, n_points: int) -> Squa
     return SquareRootBlocks(R=R, S_next=S_next, S_T=S_T)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath={"reassoc", "contract"})
 def _mul(out: np.ndarray, a: np.ndarray, b: np.ndarray, scale: float) -> None:
     """``out += scale * a @ b`` for 6x6 blocks."""
     for i in range(6):
@@ -85,7 +85,7 @@ def _mul(out: np.ndarray, a: np.ndarray, b: np.ndarray, scale: float) -> None:
             out[i, j] += scale * acc
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath={"reassoc", "contract"})
 def _mul_t(out: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
     """``out += a @ b.T`` for 6x6 blocks."""
     for i in range(6):
@@ -96,7 +96,7 @@ def _mul_t(out: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
             out[i, j] += acc
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath={"reassoc", "contract"})
 def _upper_inverse(R: np.ndarray, inv: np.ndarray) -> None:
     """Inverse of an upper-triangular 6x6 block by back substitution, into ``inv``."""
     inv[:] = 0.0
@@ -108,7 +108,7 @@ def _upper_inverse(R: np.ndarray, inv: np.ndarray) -> None:
             inv[i, j] = acc / R[i, i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath={"reassoc", "contract"})
 def _backward_sweep(R: np.ndarray, S_next: np.ndarray, S_T: np.ndarray, linked: np.ndarray,
                     cov_TT: np.ndarray, cov_dd: np.ndarray, cov_dT: np.ndarray,
                     cov_dn: np.ndarray) -> None:
