@@ -20,6 +20,9 @@ Measured in one invocation, after a warm-up of the workers on 16 runs:
   recomputation reads (``features``, ``ok``, ``rms``, ``robot_offset``, ``eq8`` and the
   outcome's ``estimate.corrections``, ``tables.correction``), sequentially, nothing checked;
 * ``archive read``: the same through :mod:`pathcorr.archive` (concurrent per batch, CRCs);
+* ``compute only``: :func:`pathcorr.recompute.recompute_run` of every run in this process
+  with the data read beforehand (no archive I/O, no dask): the ceiling of one worker, with
+  the time of the joint estimate and of the planner per run;
 * ``recompute, N workers``: :func:`pathcorr.recompute_batch.recompute` of every run with its
   own training and the default settings on a local cluster of N processes (one thread each),
   writing the results into a hard-linked copy of the archive (write-once: the originals
@@ -56,7 +59,16 @@ from pathcorr.archive import (
 )
 from pathcorr.archive.results import PIPELINE, outcome_result
 from pathcorr.cellfile import default_cell_path, load_cell
-from pathcorr.recompute_batch import OLD_ARRAYS, RUN_ARRAYS, _read_each, dask_client, recompute
+from pathcorr.pipeline import Features
+from pathcorr.recompute import RecomputeSettings, recompute_run
+from pathcorr.recompute_batch import (
+    OLD_ARRAYS,
+    RUN_ARRAYS,
+    _context,
+    _read_each,
+    dask_client,
+    recompute,
+)
 from pathcorr.report import table
 from pathcorr.simulation.controller import measure, train_station
 from pathcorr.simulation.sensor_source import SimulatedSensor
@@ -129,6 +141,26 @@ def archive_read(root: Path, run_ids: list[str], batch: int = 8) -> None:
         _read_each(archive, [f"runs/{r}/results/{PIPELINE}" for r in ids], names=OLD_ARRAYS)
 
 
+def compute_only(root: Path, run_ids: list[str]) -> tuple[float, float, float]:
+    """:func:`pathcorr.recompute.recompute_run` of every run in this process, the data read
+    beforehand: the compute ceiling of one worker. Returns the wall seconds and the seconds
+    spent in the joint estimate (GTSAM) and in the planner, summed over the runs."""
+    archive = open_archive(root)
+    nodes = _read_each(archive, [f"runs/{r}" for r in run_ids], names=RUN_ARRAYS)
+    settings = RecomputeSettings()
+    ctx = _context(str(root), nodes[0].attrs["cell_id"], nodes[0].attrs["training_id"], settings.backend)
+    estimating = planning = 0.0
+    start = time.perf_counter()
+    for node in nodes:
+        a = node.arrays
+        new = recompute_run(ctx, settings.estimation,
+                            Features(a["features"], a["ok"], tuple(node.attrs["reason"]), a["rms"]),
+                            a["robot_offset"])
+        estimating += new.estimate.solve_time
+        planning += sum(t.solve_time for t in new.tables.values())
+    return time.perf_counter() - start, estimating, planning
+
+
 def different_results(a: Path, b: Path, run_ids: list[str], name: str, batch: int = 50) -> list[str]:
     """Runs whose result ``name`` differs between archives ``a`` and ``b`` (any array, or an
     attribute other than the solve times and the archive's path)."""
@@ -179,6 +211,14 @@ def main() -> None:
         rates[name] = n / wall
         rows.append([name, n, f"{wall:.2f}", f"{n / wall:.1f}", "-", "-", "-", "-", "-", "-",
                      f"{before} -> {load()}"])
+    before = load()
+    wall, estimating, planning = compute_only(source, run_ids)
+    rates["compute"] = n / wall
+    rows.append(["compute only (no I/O, no dask)", n, f"{wall:.2f}", f"{n / wall:.1f}", f"{n / wall:.1f}",
+                 "-", f"{wall:.1f}", "-", "-", "-", f"{before} -> {load()}"])
+    notes.append(f"compute per run (one process, data in memory): {1e3 * wall / n:.1f} ms, of which the "
+                 f"joint estimate (GTSAM, with covariances) {1e3 * estimating / n:.1f} ms and the planner "
+                 f"{1e3 * planning / n:.1f} ms: at most {n / wall:.0f} runs/s per worker before any I/O")
     scratch = Path(tempfile.mkdtemp(prefix="recompute-", dir=args.cache))
     try:
         for workers in (1, 2):
@@ -220,7 +260,8 @@ def main() -> None:
     print(f"\n2 workers / 1 worker: {rates[2] / rates[1]:.2f}x (target >= 1.6x)")
     print(f"1 worker / plain-zarr I/O floor: {rates[1] / floor:.2f}; "
           f"2 workers / floor: {rates[2] / floor:.2f}")
-    print(f"per worker: {rates[1]:.1f} runs/s with 1 worker, {rates[2] / 2:.1f} with 2 (target >= 200)")
+    print(f"per worker: {rates[1]:.1f} runs/s with 1 worker, {rates[2] / 2:.1f} with 2 (target >= 200; "
+          f"the computation alone allows {rates['compute']:.1f})")
 
 
 if __name__ == "__main__":
