@@ -1,4 +1,4 @@
-"""Correction-point planning (planner/points.py): criterion, selection, cell files.
+"""Correction-point planning (planner/points/): criterion, selection, cell files.
 
 The criterion is checked against independent computations (the dense Bayesian bound with
 the per-point noise of pathcorr.noise, the analytic prior), the selection against even
