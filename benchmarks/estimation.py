@@ -36,7 +36,12 @@ from estimation import EstimationSettings, estimate, prepare_prior
 from estimation import graph as gtsam_graph
 from estimation.baseline import sparse_step
 from estimation.marginals import correction_covariance, joint_blocks, square_root_blocks
-from estimation.model import linearise_measurements, pose_correction_jacobian, whiten_measurements
+from estimation.model import (
+    linearise_measurements,
+    linearise_pose,
+    pose_correction_jacobian,
+    whiten_measurements,
+)
 from estimation.prior import build_chain
 from estimation.synthetic import make_layout, sample
 
@@ -67,7 +72,8 @@ def bench(n: int, repeats: int, rng: np.random.Generator) -> dict[str, float | s
 
     def build():
         meas = whiten_measurements(problem)
-        lin = linearise_measurements(meas, problem.p_wobj, np.zeros(6), np.ones(everyone.size))
+        lin = linearise_measurements(meas, linearise_pose(np.zeros(6), problem.p_wobj),
+                                     np.ones(everyone.size))
         linear = gtsam_graph.assemble(gtsam_graph.prior_graph(problem, chain),
                                       gtsam_graph.measurement_factors(meas, lin, chain, n,
                                                                       everyone))

@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
-from .model import Measurements, linearise_measurements
+from .model import Measurements, linearise_measurements, linearise_pose
 from .prior import Chain, chain_rows
 from .problem import EstimationProblem
 
@@ -30,7 +30,7 @@ def sparse_step(problem: EstimationProblem, chain: Chain, meas: Measurements,
                 theta0: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """One Gauss-Newton step at ``theta0``: returns ``theta`` (6,), deviations (N, 6)."""
     n = problem.n_points
-    lin = linearise_measurements(meas, problem.p_wobj, theta0, weights)
+    lin = linearise_measurements(meas, linearise_pose(theta0, problem.p_wobj), weights)
     rows = chain_rows(problem, chain)
     key_T = np.array([n])
     m = meas.index.size

@@ -19,11 +19,12 @@ from .marginals import JointBlocks, correction_covariance, joint_blocks, square_
 from .model import (
     LinearisedMeasurements,
     Measurements,
+    PoseLinearisation,
     gradient_mismatch,
     linearisation_error,
     linearise_measurements,
+    linearise_pose,
     pose_correction,
-    pose_correction_jacobian,
     pose_from_theta,
     whiten_measurements,
     whitened_residual,
@@ -126,12 +127,11 @@ def _simplified_step(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np
     return solution.theta - step_theta, solution.deviations - step_dev
 
 
-def _covariance(solution: graph.GraphSolution, chain: Chain, n: int, theta_lin: np.ndarray,
-                p_wobj: np.ndarray) -> tuple[JointBlocks, np.ndarray]:
+def _covariance(solution: graph.GraphSolution, chain: Chain, n: int,
+                pose: PoseLinearisation) -> tuple[JointBlocks, np.ndarray]:
     """Joint blocks and per-point correction covariances (N, 6, 6) of one factorisation."""
     joint = joint_blocks(square_root_blocks(solution.bayes_net, n), chain)
-    return joint, correction_covariance(pose_correction_jacobian(theta_lin, p_wobj), joint.T,
-                                        joint.dT, joint.dd)
+    return joint, correction_covariance(pose.C, joint.T, joint.dT, joint.dd)
 
 
 def estimate(problem: EstimationProblem, settings: EstimationSettings | None = None,
@@ -162,9 +162,9 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
     chain, ordering = prior.chain, prior.ordering
     meas = whiten_measurements(problem, prior.whitening(problem))
     everyone = np.arange(meas.index.size)
-    theta_lin = np.zeros(6)
+    pose = linearise_pose(np.zeros(6), problem.p_wobj)
     weights = np.ones(meas.index.size)
-    lin = linearise_measurements(meas, problem.p_wobj, theta_lin, weights)
+    lin = linearise_measurements(meas, pose, weights)
     factors = graph.measurement_factors(meas, lin, chain, n, everyone)
     linear = graph.assemble(prior.graph, factors)
     variable_index = prior.variable_index(linear, meas.index)
@@ -178,14 +178,13 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
         corrections = pose_correction(theta, problem.p_wobj) + deviations
         residual = whitened_residual(meas, corrections)
         if covariance is None or covariance[0] is not solution:
-            covariance = (solution, *_covariance(solution, chain, n, theta_lin, problem.p_wobj))
+            covariance = (solution, *_covariance(solution, chain, n, pose))
         norm = predictive_norm(meas, residual, weights, covariance[2])
-        mismatch = np.abs(linearisation_error(meas, problem.p_wobj, theta_lin, theta)).max(
-            initial=0.0)
+        mismatch = np.abs(linearisation_error(meas, pose, problem.p_wobj, theta)).max(initial=0.0)
         # Contraction of the simplified steps: the Jacobian depends on the rotation only and
         # changes by at most ~2 |r - r_lin| relative, so the next step is that times the last.
         next_step = np.inf if previous is None else (
-            2.0 * np.linalg.norm(theta[3:] - theta_lin[3:])
+            2.0 * np.linalg.norm(theta[3:] - pose.theta[3:])
             * np.abs(residual - previous).max(initial=0.0))
         consistent = mismatch < tol or next_step < tol
         new_weights = robust_weights(norm, settings.robust, settings.robust_k)
@@ -213,12 +212,12 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
             previous = residual
             continue
         if mismatch >= RELINEARISE:
-            theta_lin, weights, changed = theta, new_weights, everyone
+            pose, weights, changed = linearise_pose(theta, problem.p_wobj), new_weights, everyone
         else:
             weights = weights.copy()
             weights[reweight] = new_weights[reweight]
             changed = reweight
-        lin = linearise_measurements(meas, problem.p_wobj, theta_lin, weights)
+        lin = linearise_measurements(meas, pose, weights)
         rebuilt = graph.measurement_factors(meas, lin, chain, n, changed)
         for slot, factor in zip(changed.tolist(), rebuilt, strict=True):
             factors[slot] = factor
@@ -228,7 +227,7 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
         previous = None
 
     if covariance is None or covariance[0] is not solution:
-        covariance = (solution, *_covariance(solution, chain, n, theta_lin, problem.p_wobj))
+        covariance = (solution, *_covariance(solution, chain, n, pose))
     _, joint, cov = covariance
     residual_norm = np.full(n, np.nan)
     residual_norm[meas.index] = norm
@@ -240,4 +239,4 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
         outlier=np.nan_to_num(residual_norm, nan=0.0) > settings.outlier_threshold,
         whitened_residual=residual_norm, weights=used_weights, iterations=iteration,
         converged=converged, solve_time=time.perf_counter() - start,
-        linearisation_point=theta_lin, problem=problem, chain=chain, joint=joint)
+        linearisation_point=pose.theta, problem=problem, chain=chain, joint=joint)

@@ -144,6 +144,26 @@ def whiten_measurements(problem: EstimationProblem,
 
 
 @dataclass(frozen=True)
+class PoseLinearisation:
+    """The pose correction and its Jacobian at ``theta`` (6,), for all N points.
+
+    ``c`` (N, 6) is :func:`pose_correction`, ``C`` (N, 6, 6) :func:`pose_correction_jacobian`;
+    everything linearised at one ``theta`` (measurement rows, covariances, the linearisation
+    error of later iterates) reads them from here instead of evaluating them again.
+    """
+
+    theta: np.ndarray
+    c: np.ndarray
+    C: np.ndarray
+
+
+def linearise_pose(theta: np.ndarray, p_wobj: np.ndarray) -> PoseLinearisation:
+    """:class:`PoseLinearisation` at ``theta`` (6,) of the points ``p_wobj`` (N, 3) m."""
+    theta = np.array(theta, dtype=float)
+    return PoseLinearisation(theta, pose_correction(theta, p_wobj), pose_correction_jacobian(theta, p_wobj))
+
+
+@dataclass(frozen=True)
 class LinearisedMeasurements:
     """Measurement rows linearised at ``theta0``, robust weights applied.
 
@@ -156,28 +176,26 @@ class LinearisedMeasurements:
     b: np.ndarray
 
 
-def linearise_measurements(meas: Measurements, p_wobj: np.ndarray, theta0: np.ndarray,
+def linearise_measurements(meas: Measurements, pose: PoseLinearisation,
                            weights: np.ndarray) -> LinearisedMeasurements:
-    """Linearise the whitened measurement rows at ``theta0`` with per-point weights (M,).
+    """Linearise the whitened measurement rows at ``pose.theta`` with per-point weights (M,).
 
     ``W (c(theta0) + C (theta - theta0) + d) - z`` with ``C`` the pose-correction Jacobian,
     each point's rows scaled by ``sqrt(weight)``.
     """
-    p = p_wobj[meas.index]
-    C = pose_correction_jacobian(theta0, p)
-    c0 = pose_correction(theta0, p)
+    C, c0 = pose.C[meas.index], pose.c[meas.index]
     s = np.sqrt(weights)[:, None]
     A_T = (meas.W @ C) * s[:, :, None]
-    b = (meas.z - np.einsum("mij,mj->mi", meas.W, c0 - C @ theta0)) * s
+    b = (meas.z - np.einsum("mij,mj->mi", meas.W, c0 - C @ pose.theta)) * s
     return LinearisedMeasurements(A_T=A_T, A_d=meas.W * s[:, :, None], b=b)
 
 
-def linearisation_error(meas: Measurements, p_wobj: np.ndarray, theta0: np.ndarray,
+def linearisation_error(meas: Measurements, pose: PoseLinearisation, p_wobj: np.ndarray,
                         theta1: np.ndarray) -> np.ndarray:
-    """Whitened error (M, 6) of the measurement rows linearised at ``theta0``, at ``theta1``."""
-    p = p_wobj[meas.index]
-    linear = pose_correction(theta0, p) + pose_correction_jacobian(theta0, p) @ (theta1 - theta0)
-    return np.einsum("mij,mj->mi", meas.W, pose_correction(theta1, p) - linear)
+    """Whitened error (M, 6) of the measurement rows linearised at ``pose.theta``, at ``theta1``."""
+    i = meas.index
+    linear = pose.c[i] + pose.C[i] @ (theta1 - pose.theta)
+    return np.einsum("mij,mj->mi", meas.W, pose_correction(theta1, p_wobj[i]) - linear)
 
 
 def gradient_mismatch(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np.ndarray,

@@ -9,7 +9,7 @@ from estimation import graph as gtsam_graph
 from estimation.baseline import sparse_step
 from estimation.bound import dense_information
 from estimation.marginals import joint_blocks, square_root_blocks
-from estimation.model import linearise_measurements, whiten_measurements
+from estimation.model import linearise_measurements, linearise_pose, whiten_measurements
 from estimation.prior import build_chain
 from estimation.synthetic import make_layout, sample
 from pathcorr.errors import EstimationError
@@ -84,7 +84,7 @@ def test_selected_inverse_equals_gtsam_marginals(run):
     n = problem.n_points
     chain = build_chain(problem)
     meas = whiten_measurements(problem)
-    lin = linearise_measurements(meas, problem.p_wobj, np.zeros(6), np.ones(meas.index.size))
+    lin = linearise_measurements(meas, linearise_pose(np.zeros(6), problem.p_wobj), np.ones(meas.index.size))
     linear = gtsam_graph.assemble(
         gtsam_graph.prior_graph(problem, chain),
         gtsam_graph.measurement_factors(meas, lin, chain, n, np.arange(meas.index.size)))
