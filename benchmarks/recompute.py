@@ -22,7 +22,8 @@ Measured in one invocation, after a warm-up of the workers on 16 runs:
 * ``archive read``: the same through :mod:`pathcorr.archive` (concurrent per batch, CRCs);
 * ``compute only``: :func:`pathcorr.recompute.recompute_run` of every run in this process
   with the data read beforehand (no archive I/O, no dask): the ceiling of one worker, with
-  the time of the joint estimate and of the planner per run;
+  the time of the joint estimate and of the planner per run, and (cProfile, 100 runs) the
+  time inside GTSAM's and Clarabel's compiled calls: the floor no Python-side work removes;
 * ``recompute, N workers``: :func:`pathcorr.recompute_batch.recompute` of every run with its
   own training and the default settings on a local cluster of N processes (one thread each),
   writing the results into a hard-linked copy of the archive (write-once: the originals
@@ -37,10 +38,13 @@ The machine's load average is printed with every figure: the cores are shared.
 from __future__ import annotations
 
 import argparse
+import cProfile
 import os
+import pstats
 import shutil
 import tempfile
 import time
+from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
@@ -141,24 +145,46 @@ def archive_read(root: Path, run_ids: list[str], batch: int = 8) -> None:
         _read_each(archive, [f"runs/{r}/results/{PIPELINE}" for r in ids], names=OLD_ARRAYS)
 
 
-def compute_only(root: Path, run_ids: list[str]) -> tuple[float, float, float]:
+def compute_only(root: Path, run_ids: list[str]) -> tuple[float, float, float, float]:
     """:func:`pathcorr.recompute.recompute_run` of every run in this process, the data read
-    beforehand: the compute ceiling of one worker. Returns the wall seconds and the seconds
-    spent in the joint estimate (GTSAM) and in the planner, summed over the runs."""
+    beforehand: the compute ceiling of one worker. Returns the wall seconds, the seconds
+    spent in the joint estimate (GTSAM) and in the planner, summed over the runs, and the
+    seconds per run inside the native solvers (see :func:`native_seconds`)."""
     archive = open_archive(root)
     nodes = _read_each(archive, [f"runs/{r}" for r in run_ids], names=RUN_ARRAYS)
     settings = RecomputeSettings()
     ctx = _context(str(root), nodes[0].attrs["cell_id"], nodes[0].attrs["training_id"], settings.backend)
+
+    def one(node: object) -> object:
+        a = node.arrays
+        return recompute_run(ctx, settings.estimation,
+                             Features(a["features"], a["ok"], tuple(node.attrs["reason"]), a["rms"]),
+                             a["robot_offset"])
+
     estimating = planning = 0.0
     start = time.perf_counter()
     for node in nodes:
-        a = node.arrays
-        new = recompute_run(ctx, settings.estimation,
-                            Features(a["features"], a["ok"], tuple(node.attrs["reason"]), a["rms"]),
-                            a["robot_offset"])
+        new = one(node)
         estimating += new.estimate.solve_time
         planning += sum(t.solve_time for t in new.tables.values())
-    return time.perf_counter() - start, estimating, planning
+    wall = time.perf_counter() - start
+    return wall, estimating, planning, native_seconds(lambda: [one(node) for node in nodes[:NATIVE_RUNS]])
+
+
+NATIVE_RUNS = 100
+NATIVE = ("gtsam", "DefaultSolver", "measurement_factors")
+"""cProfile entries counted as native solver time: GTSAM's compiled calls, Clarabel's solver
+methods, and the loop that constructs GTSAM's ``JacobianFactor`` objects (cProfile books
+pybind11 constructors to their caller)."""
+
+
+def native_seconds(fn: Callable[[], object]) -> float:
+    """Seconds per run that cProfile attributes (own time) to :data:`NATIVE` entries while
+    ``fn`` recomputes :data:`NATIVE_RUNS` runs: what no Python-side work can remove."""
+    profile = cProfile.Profile()
+    profile.runcall(fn)
+    stats = pstats.Stats(profile).stats  # {(file, line, name): (cc, nc, tottime, cumtime, callers)}
+    return sum(v[2] for k, v in stats.items() if any(n in f"{k[0]}:{k[2]}" for n in NATIVE)) / NATIVE_RUNS
 
 
 def different_results(a: Path, b: Path, run_ids: list[str], name: str, batch: int = 50) -> list[str]:
@@ -212,13 +238,15 @@ def main() -> None:
         rows.append([name, n, f"{wall:.2f}", f"{n / wall:.1f}", "-", "-", "-", "-", "-", "-",
                      f"{before} -> {load()}"])
     before = load()
-    wall, estimating, planning = compute_only(source, run_ids)
+    wall, estimating, planning, native = compute_only(source, run_ids)
     rates["compute"] = n / wall
     rows.append(["compute only (no I/O, no dask)", n, f"{wall:.2f}", f"{n / wall:.1f}", f"{n / wall:.1f}",
                  "-", f"{wall:.1f}", "-", "-", "-", f"{before} -> {load()}"])
     notes.append(f"compute per run (one process, data in memory): {1e3 * wall / n:.1f} ms, of which the "
                  f"joint estimate (GTSAM, with covariances) {1e3 * estimating / n:.1f} ms and the planner "
-                 f"{1e3 * planning / n:.1f} ms: at most {n / wall:.0f} runs/s per worker before any I/O")
+                 f"{1e3 * planning / n:.1f} ms: at most {n / wall:.0f} runs/s per worker before any I/O; "
+                 f"inside GTSAM's and Clarabel's compiled calls alone {1e3 * native:.1f} ms per run "
+                 f"(cProfile, {NATIVE_RUNS} runs): at most {1 / native:.0f} runs/s if all else were free")
     scratch = Path(tempfile.mkdtemp(prefix="recompute-", dir=args.cache))
     try:
         for workers in (1, 2):
