@@ -3,8 +3,8 @@
 Gauss-Newton on ``theta`` (the only nonlinearity is ``R p`` in the pose correction) with
 IRLS robust weights. GTSAM eliminates the linear :class:`gtsam.GaussianFactorGraph` of the
 rows linearised at ``theta_lin``; further Gauss-Newton steps reuse that factorisation
-(GTSAM back-substitution) with the exact gradient. Marginals come from the last Bayes net
-(:mod:`estimation.marginals`). See docs/estimation.md for the model.
+(block substitution with the Bayes net's square-root blocks) with the exact gradient.
+Marginals come from the last Bayes net (:mod:`estimation.marginals`). See docs/estimation.md for the model.
 """
 
 from __future__ import annotations
@@ -15,7 +15,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import graph
-from .marginals import JointBlocks, correction_covariance, joint_blocks, square_root_blocks
+from .marginals import (
+    JointBlocks,
+    SquareRootBlocks,
+    correction_covariance,
+    information_solve,
+    joint_blocks,
+    square_root_blocks,
+)
 from .model import (
     LinearisedMeasurements,
     Measurements,
@@ -111,26 +118,27 @@ relinearised and refactorised instead of taking simplified Gauss-Newton steps.""
 
 
 def _simplified_step(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np.ndarray,
-                     chain: Chain, solution: graph.GraphSolution, theta: np.ndarray,
-                     deviations: np.ndarray,
+                     chain: Chain, solution: graph.GraphSolution, blocks: SquareRootBlocks,
+                     theta: np.ndarray, deviations: np.ndarray,
                      weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Newton step with the factorisation of ``solution``: ``x_f - H^-1 (g - g_lin)``.
 
     ``H (x - x_f)`` is the gradient of the factorised linear problem at ``x``, so adding
     the measurement rows' gradient mismatch gives the exact gradient ``g(x)``, and
-    ``x - H^-1 g(x) = x_f - H^-1 (g - g_lin)(x)``.
+    ``x - H^-1 g(x) = x_f - H^-1 (g - g_lin)(x)``; ``H^-1`` by block substitution with the
+    Bayes net's ``blocks``.
     """
     g_theta, g_meas = gradient_mismatch(meas, lin, p_wobj, theta, deviations, weights)
     g_dev = np.zeros_like(deviations)
     g_dev[meas.index] = g_meas
-    step_theta, step_dev = graph.information_solve(solution.bayes_net, chain, g_theta, g_dev)
+    step_theta, step_dev = information_solve(blocks, chain, g_theta, g_dev)
     return solution.theta - step_theta, solution.deviations - step_dev
 
 
-def _covariance(solution: graph.GraphSolution, chain: Chain, n: int,
+def _covariance(blocks: SquareRootBlocks, chain: Chain,
                 pose: PoseLinearisation) -> tuple[JointBlocks, np.ndarray]:
     """Joint blocks and per-point correction covariances (N, 6, 6) of one factorisation."""
-    joint = joint_blocks(square_root_blocks(solution.bayes_net, n), chain)
+    joint = joint_blocks(blocks, chain)
     return joint, correction_covariance(pose.C, joint.T, joint.dT, joint.dd)
 
 
@@ -144,9 +152,9 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
     Gauss-Newton with GTSAM's factorisation reused (simplified Gauss-Newton): the graph
     linearised at ``theta_lin`` is eliminated once; while the linearisation error of the
     iterate is at least ``settings.tol``, the exact gradient at the iterate is computed
-    and a step ``x_f - H^-1 (g - g_lin)`` is taken with GTSAM's two triangular solves
-    (the fixed point is the exact nonlinear optimum) until the predicted next step is
-    below ``tol`` (whitened residual units). The graph is refactorised when
+    and a step ``x_f - H^-1 (g - g_lin)`` is taken with two block substitutions on the
+    Bayes net's square-root blocks (the fixed point is the exact nonlinear optimum) until
+    the predicted next step is below ``tol`` (whitened residual units). The graph is refactorised when
     robust weights move by ``tol`` or more (only those points' factors are rebuilt) and
     relinearised at the iterate when its linearisation error exceeds :data:`RELINEARISE`.
     Stops when no step is needed (``converged``) or after ``max_iterations`` GTSAM calls.
@@ -169,17 +177,20 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
     linear = graph.assemble(prior.graph, factors)
     variable_index = prior.variable_index(linear, meas.index)
     solution = graph.solve(linear, chain, ordering, variable_index)
+    blocks = square_root_blocks(solution.bayes_net, n)
     theta, deviations = solution.theta, solution.deviations
     previous = None  # whitened residual before the last simplified step
     iteration, converged = 1, False
     covariance = None  # (solution, joint, cov) of the current factorisation
     rejected = np.zeros(meas.index.size, dtype=bool)
+    robust = settings.robust != "none"
     while True:
         corrections = pose_correction(theta, problem.p_wobj) + deviations
         residual = whitened_residual(meas, corrections)
-        if covariance is None or covariance[0] is not solution:
-            covariance = (solution, *_covariance(solution, chain, n, pose))
-        norm = predictive_norm(meas, residual, weights, covariance[2])
+        if robust:  # the weights follow the predictive norms (without a loss: reported, at the end)
+            if covariance is None or covariance[0] is not solution:
+                covariance = (solution, *_covariance(blocks, chain, pose))
+            norm = predictive_norm(meas, residual, weights, covariance[2])
         mismatch = np.abs(linearisation_error(meas, pose, problem.p_wobj, theta)).max(initial=0.0)
         # Contraction of the simplified steps: the Jacobian depends on the rotation only and
         # changes by at most ~2 |r - r_lin| relative, so the next step is that times the last.
@@ -187,8 +198,9 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
             2.0 * np.linalg.norm(theta[3:] - pose.theta[3:])
             * np.abs(residual - previous).max(initial=0.0))
         consistent = mismatch < tol or next_step < tol
-        new_weights = robust_weights(norm, settings.robust, settings.robust_k)
-        if settings.robust != "none":
+        new_weights = weights
+        if robust:
+            new_weights = robust_weights(norm, settings.robust, settings.robust_k)
             # Weights only decrease: neighbours' predictive norms depend on each other's
             # weights, and a monotone sequence cannot oscillate between two states. Once the
             # iterate is consistent (no further step needed), the worst point beyond
@@ -208,7 +220,7 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
         iteration += 1
         if reweight.size == 0 and mismatch < RELINEARISE:
             theta, deviations = _simplified_step(meas, lin, problem.p_wobj, chain, solution,
-                                                 theta, deviations, weights)
+                                                 blocks, theta, deviations, weights)
             previous = residual
             continue
         if mismatch >= RELINEARISE:
@@ -223,12 +235,15 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
             factors[slot] = factor
         solution = graph.solve(graph.assemble(prior.graph, factors), chain, ordering,
                                variable_index)
+        blocks = square_root_blocks(solution.bayes_net, n)
         theta, deviations = solution.theta, solution.deviations
         previous = None
 
     if covariance is None or covariance[0] is not solution:
-        covariance = (solution, *_covariance(solution, chain, n, pose))
+        covariance = (solution, *_covariance(blocks, chain, pose))
     _, joint, cov = covariance
+    if not robust:
+        norm = predictive_norm(meas, residual, weights, cov)
     residual_norm = np.full(n, np.nan)
     residual_norm[meas.index] = norm
     used_weights = np.full(n, np.nan)

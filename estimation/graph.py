@@ -166,21 +166,3 @@ def solve(graph: gtsam.GaussianFactorGraph, chain: Chain, ordering: gtsam.Orderi
     n = chain.order.size
     return GraphSolution(theta=x[6 * n:], deviations=x[:6 * n].reshape(n, 6)[chain.key],
                          bayes_net=bayes_net)
-
-
-def information_solve(bayes_net: gtsam.GaussianBayesNet, chain: Chain, v_theta: np.ndarray,
-                      v_deviations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``H^-1 v`` with ``H = R^T R`` the information of a factorised graph.
-
-    Two triangular solves by GTSAM (``backSubstituteTranspose``, ``backSubstitute``).
-    ``v_theta`` (6,), ``v_deviations`` (N, 6) in point order; returns the same layout.
-    """
-    n = chain.order.size
-    blocks = np.empty((n + 1, 6))
-    blocks[chain.key] = v_deviations
-    blocks[n] = v_theta
-    v = gtsam.VectorValues()
-    for key in range(n + 1):
-        v.insert(key, blocks[key])
-    x = bayes_net.backSubstitute(bayes_net.backSubstituteTranspose(v)).vector()
-    return x[6 * n:], x[:6 * n].reshape(n, 6)[chain.key]

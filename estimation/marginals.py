@@ -139,6 +139,75 @@ def _backward_sweep(R: np.ndarray, S_next: np.ndarray, S_T: np.ndarray, linked: 
                 cov_dd[k, i, j] = 0.5 * (dd[i, j] + dd[j, i])
 
 
+@numba.njit(cache=True)
+def _upper_solve(R: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out = R^-1 b`` for an upper-triangular 6x6 ``R``."""
+    for i in range(5, -1, -1):
+        acc = b[i]
+        for m in range(i + 1, 6):
+            acc -= R[i, m] * out[m]
+        out[i] = acc / R[i, i]
+
+
+@numba.njit(cache=True)
+def _upper_transpose_solve(R: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out = R^-T b`` for an upper-triangular 6x6 ``R``."""
+    for i in range(6):
+        acc = b[i]
+        for m in range(i):
+            acc -= R[m, i] * out[m]
+        out[i] = acc / R[i, i]
+
+
+@numba.njit(cache=True)
+def _information_solve(R: np.ndarray, S_next: np.ndarray, S_T: np.ndarray, v: np.ndarray,
+                       x: np.ndarray) -> None:
+    n = S_T.shape[0]
+    y = np.empty((n + 1, 6))
+    rhs = np.empty(6)
+    # R^T y = v, in elimination order: block row k of R^T holds R_k^T and S_next_{k-1}^T,
+    # the pose's row every S_T_k^T.
+    for k in range(n):
+        rhs[:] = v[k]
+        if k > 0:
+            for i in range(6):
+                for m in range(6):
+                    rhs[i] -= S_next[k - 1, m, i] * y[k - 1, m]
+        _upper_transpose_solve(R[k], rhs, y[k])
+    rhs[:] = v[n]
+    for k in range(n):
+        for i in range(6):
+            for m in range(6):
+                rhs[i] -= S_T[k, m, i] * y[k, m]
+    _upper_transpose_solve(R[n], rhs, y[n])
+    # R x = y, backwards.
+    _upper_solve(R[n], y[n], x[n])
+    for k in range(n - 1, -1, -1):
+        rhs[:] = y[k]
+        for i in range(6):
+            for m in range(6):
+                rhs[i] -= S_T[k, i, m] * x[n, m]
+                if k + 1 < n:
+                    rhs[i] -= S_next[k, i, m] * x[k + 1, m]
+        _upper_solve(R[k], rhs, x[k])
+
+
+def information_solve(blocks: SquareRootBlocks, chain: Chain, v_theta: np.ndarray,
+                      v_deviations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``H^-1 v`` with ``H = R^T R`` the information of a factorised graph (its Bayes net's
+    blocks): one forward and one backward block substitution, compiled with numba.
+
+    ``v_theta`` (6,), ``v_deviations`` (N, 6) in point order; returns the same layout.
+    """
+    n = chain.order.size
+    v = np.empty((n + 1, 6))
+    v[chain.key] = v_deviations
+    v[n] = v_theta
+    x = np.empty((n + 1, 6))
+    _information_solve(blocks.R, blocks.S_next, blocks.S_T, v, x)
+    return x[n], x[:n][chain.key]
+
+
 @dataclass(frozen=True)
 class JointBlocks:
     """The blocks of the joint posterior covariance that corrections and prediction need.

@@ -8,7 +8,7 @@ from estimation import EstimationProblem, EstimationSettings, bound, estimate, p
 from estimation import graph as gtsam_graph
 from estimation.baseline import sparse_step
 from estimation.bound import dense_information
-from estimation.marginals import joint_blocks, square_root_blocks
+from estimation.marginals import information_solve, joint_blocks, square_root_blocks
 from estimation.model import linearise_measurements, linearise_pose, whiten_measurements
 from estimation.prior import build_chain
 from estimation.synthetic import make_layout, sample
@@ -79,8 +79,8 @@ def test_one_step_equals_scipy_sparse_normal_equations(run):
     close(est.deviations, deviations)
 
 
-def test_selected_inverse_equals_gtsam_marginals(run):
-    problem, _ = run
+def _factorised(problem):
+    """The first linear graph of ``problem``, its chain and GTSAM's solution of it."""
     n = problem.n_points
     chain = build_chain(problem)
     meas = whiten_measurements(problem)
@@ -88,8 +88,31 @@ def test_selected_inverse_equals_gtsam_marginals(run):
     linear = gtsam_graph.assemble(
         gtsam_graph.prior_graph(problem, chain),
         gtsam_graph.measurement_factors(meas, lin, chain, n, np.arange(meas.index.size)))
-    solution = gtsam_graph.solve(linear, chain, gtsam_graph.elimination_ordering(n),
-                                 gtsam.VariableIndex(linear))
+    return linear, chain, gtsam_graph.solve(linear, chain, gtsam_graph.elimination_ordering(n),
+                                            gtsam.VariableIndex(linear))
+
+
+def test_block_substitution_equals_gtsam_back_substitution(run):
+    """``H^-1 v`` on the Bayes net's blocks against GTSAM's own two back-substitutions."""
+    problem, _ = run
+    n = problem.n_points
+    _, chain, solution = _factorised(problem)
+    rng = np.random.default_rng(2)
+    v_theta, v_dev = rng.normal(size=6), rng.normal(size=(n, 6))
+    got_theta, got_dev = information_solve(square_root_blocks(solution.bayes_net, n), chain, v_theta, v_dev)
+    v = gtsam.VectorValues()
+    for point in range(n):
+        v.insert(int(chain.key[point]), v_dev[point])
+    v.insert(n, v_theta)
+    x = solution.bayes_net.backSubstitute(solution.bayes_net.backSubstituteTranspose(v))
+    close(got_theta, x.at(n), rel=1e-12)
+    close(got_dev, np.stack([x.at(int(chain.key[point])) for point in range(n)]), rel=1e-12)
+
+
+def test_selected_inverse_equals_gtsam_marginals(run):
+    problem, _ = run
+    n = problem.n_points
+    linear, chain, solution = _factorised(problem)
     joint = joint_blocks(square_root_blocks(solution.bayes_net, n), chain)
     marginals = gtsam.Marginals(linear, solution.bayes_net.optimize())
     close(joint.T, marginals.marginalCovariance(n))
