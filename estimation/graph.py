@@ -81,17 +81,21 @@ class PriorGraph:
     def whitening(self, problem: EstimationProblem) -> Whitening:
         """The whitening rows of ``problem``, kept from the last run while its noise model
         (measured DOFs, covariances, training frames) stays the same."""
-        if not self._rows or not self._rows[0].fits(problem):
-            self._rows[:] = [whitening(problem)]
-        return self._rows[0]
+        rows = self._rows[0] if self._rows else None  # one read: other threads may replace it
+        if rows is None or not rows.fits(problem):
+            rows = whitening(problem)
+            self._rows[:] = [rows]
+        return rows
 
     def variable_index(self, graph: gtsam.GaussianFactorGraph,
                        measured: np.ndarray) -> gtsam.VariableIndex:
         """GTSAM's index of ``graph`` (this prior followed by the measurement factors of the
         points ``measured``, in that order), kept while the measured points stay the same."""
-        if not self._index or not np.array_equal(self._index[0][0], measured):
-            self._index[:] = [(measured, gtsam.VariableIndex(graph))]
-        return self._index[0][1]
+        kept = self._index[0] if self._index else None
+        if kept is None or not np.array_equal(kept[0], measured):
+            kept = (measured, gtsam.VariableIndex(graph))
+            self._index[:] = [kept]
+        return kept[1]
 
     def check(self, problem: EstimationProblem) -> None:
         """Raise :class:`EstimationError` unless ``problem`` has this prior's program fields."""
