@@ -1,5 +1,7 @@
 """The GTSAM solve against independent solves of the same problem, and rigid placements."""
 
+import dataclasses
+
 import gtsam
 import numpy as np
 import pytest
@@ -167,6 +169,11 @@ def test_prepared_prior_is_reused_across_runs_of_a_program():
         warm, cold = estimate(other_run, prior=prior), estimate(other_run)
         np.testing.assert_array_equal(warm.corrections, cold.corrections)
         np.testing.assert_array_equal(warm.cov, cold.cov)
+    # A new training (another noise model) through the same prior, and back again.
+    for run in (dataclasses.replace(other_run, cov=2.0 * np.asarray(other_run.cov)), other_run):
+        warm, cold = estimate(run, prior=prior), estimate(run)
+        np.testing.assert_array_equal(warm.cov, cold.cov)
+        np.testing.assert_array_equal(warm.corrections, cold.corrections)
     other_program, _ = sample(rng, make_layout(45, rotations=True, correlation_length=0.3))
     with pytest.raises(EstimationError, match="correlation_length differs"):
         estimate(other_program, prior=prior)
