@@ -16,7 +16,9 @@ from 2 mm / 1 mrad) is solved repeatedly; medians are printed in ms:
 * ``estimate none``: the full :func:`estimation.estimate`, linear-Gaussian, from scratch
   (GTSAM calls in brackets); ``prepared none / huber``: the same with the program-only
   prior graph built beforehand (:func:`estimation.prepare_prior`), as for repeated runs
-  of one robot program;
+  of one robot program; ``back to back``: ``prepared none`` repeated alone, run after run
+  (as a station solves consecutive runs; the interleaved columns share the caches with the
+  other candidates);
 * ``scipy``: build + ``spsolve`` of the normal equations of the same linearised problem,
   mean only (:mod:`estimation.baseline`): the floor; ``ratio`` = estimate none / scipy,
   ``ratio prep.`` = prepared none / scipy.
@@ -104,6 +106,15 @@ def bench(n: int, repeats: int, rng: np.random.Generator) -> dict[str, float | s
         "scipy": lambda: sparse_step(problem, build_chain(problem), whiten_measurements(problem),
                                      np.zeros(6), weights),
     }, repeats)
+    # The same prepared solve run after run, as a station sees it (no other candidate between
+    # the repeats to evict the caches).
+    settings = EstimationSettings(robust="none")
+    back_to_back = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        estimate(problem, settings, prior)
+        back_to_back.append(time.perf_counter() - start)
+    times["back to back"] = 1e3 * float(np.median(back_to_back))
     row: dict[str, float | str] = {"N": n, **times}
     for name in ("estimate none", "prepared none", "prepared huber"):
         row[name] = f"{times[name]:7.2f} ({results[name].iterations})"
@@ -124,7 +135,7 @@ def main(argv: list[str] | None = None) -> None:
     rng = np.random.default_rng(args.seed)
     estimate(sample(rng, make_layout(30))[0])  # load the compiled kernels once
     columns = ["N", "build", "solve", "marg", "gtsam.Marginals", "estimate none",
-               "prepared none", "prepared huber", "scipy", "ratio", "ratio prep."]
+               "prepared none", "back to back", "prepared huber", "scipy", "ratio", "ratio prep."]
     print(" | ".join(f"{c:>14}" for c in columns))
     for n in args.sizes:
         row = bench(n, max(3, args.repeats if n <= 500 else args.repeats // 4), rng)
