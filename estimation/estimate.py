@@ -119,7 +119,7 @@ relinearised and refactorised instead of taking simplified Gauss-Newton steps.""
 
 def _simplified_step(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np.ndarray,
                      chain: Chain, solution: graph.GraphSolution, blocks: SquareRootBlocks,
-                     theta: np.ndarray, deviations: np.ndarray,
+                     theta: np.ndarray, deviations: np.ndarray, residual: np.ndarray,
                      weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Newton step with the factorisation of ``solution``: ``x_f - H^-1 (g - g_lin)``.
 
@@ -128,7 +128,7 @@ def _simplified_step(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np
     ``x - H^-1 g(x) = x_f - H^-1 (g - g_lin)(x)``; ``H^-1`` by block substitution with the
     Bayes net's ``blocks``.
     """
-    g_theta, g_meas = gradient_mismatch(meas, lin, p_wobj, theta, deviations, weights)
+    g_theta, g_meas = gradient_mismatch(meas, lin, p_wobj, theta, deviations, residual, weights)
     g_dev = np.zeros_like(deviations)
     g_dev[meas.index] = g_meas
     step_theta, step_dev = information_solve(blocks, chain, g_theta, g_dev)
@@ -185,13 +185,14 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
     rejected = np.zeros(meas.index.size, dtype=bool)
     robust = settings.robust != "none"
     while True:
-        corrections = pose_correction(theta, problem.p_wobj) + deviations
+        c_theta = pose_correction(theta, problem.p_wobj)
+        corrections = c_theta + deviations
         residual = whitened_residual(meas, corrections)
         if robust:  # the weights follow the predictive norms (without a loss: reported, at the end)
             if covariance is None or covariance[0] is not solution:
                 covariance = (solution, *_covariance(blocks, chain, pose))
             norm = predictive_norm(meas, residual, weights, covariance[2])
-        mismatch = np.abs(linearisation_error(meas, pose, problem.p_wobj, theta)).max(initial=0.0)
+        mismatch = np.abs(linearisation_error(meas, pose, theta, c_theta)).max(initial=0.0)
         # Contraction of the simplified steps: the Jacobian depends on the rotation only and
         # changes by at most ~2 |r - r_lin| relative, so the next step is that times the last.
         next_step = np.inf if previous is None else (
@@ -220,7 +221,7 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
         iteration += 1
         if reweight.size == 0 and mismatch < RELINEARISE:
             theta, deviations = _simplified_step(meas, lin, problem.p_wobj, chain, solution,
-                                                 blocks, theta, deviations, weights)
+                                                 blocks, theta, deviations, residual, weights)
             previous = residual
             continue
         if mismatch >= RELINEARISE:

@@ -190,19 +190,21 @@ def linearise_measurements(meas: Measurements, pose: PoseLinearisation,
     return LinearisedMeasurements(A_T=A_T, A_d=meas.W * s[:, :, None], b=b)
 
 
-def linearisation_error(meas: Measurements, pose: PoseLinearisation, p_wobj: np.ndarray,
-                        theta1: np.ndarray) -> np.ndarray:
-    """Whitened error (M, 6) of the measurement rows linearised at ``pose.theta``, at ``theta1``."""
+def linearisation_error(meas: Measurements, pose: PoseLinearisation, theta1: np.ndarray,
+                        c1: np.ndarray) -> np.ndarray:
+    """Whitened error (M, 6) of the measurement rows linearised at ``pose.theta``, at ``theta1``;
+    ``c1`` (N, 6) is :func:`pose_correction` at ``theta1`` of all points."""
     i = meas.index
     linear = pose.c[i] + pose.C[i] @ (theta1 - pose.theta)
-    return np.einsum("mij,mj->mi", meas.W, pose_correction(theta1, p_wobj[i]) - linear)
+    return np.einsum("mij,mj->mi", meas.W, c1[i] - linear)
 
 
 def gradient_mismatch(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np.ndarray,
-                      theta: np.ndarray, deviations: np.ndarray,
+                      theta: np.ndarray, deviations: np.ndarray, residual: np.ndarray,
                       weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Gradient of the weighted measurement rows at ``(theta, deviations)`` minus the
     gradient of their linearisation ``lin`` (same weights): ``(g_theta (6,), g_d (M, 6))``.
+    ``residual`` (M, 6) is :func:`whitened_residual` at ``(theta, deviations)``.
 
     Prior and chain rows are linear, so this is all that separates the exact least-squares
     gradient from the one of the factorised linear problem.
@@ -210,7 +212,7 @@ def gradient_mismatch(meas: Measurements, lin: LinearisedMeasurements, p_wobj: n
     p = p_wobj[meas.index]
     d = deviations[meas.index]
     s = np.sqrt(weights)[:, None]
-    r_true = (np.einsum("mij,mj->mi", meas.W, pose_correction(theta, p) + d) - meas.z) * s
+    r_true = residual * s
     r_lin = lin.A_T @ theta + np.einsum("mij,mj->mi", lin.A_d, d) - lin.b
     J_T = (meas.W @ pose_correction_jacobian(theta, p)) * s[:, :, None]
     g_theta = np.einsum("mij,mi->j", J_T, r_true) - np.einsum("mij,mi->j", lin.A_T, r_lin)
