@@ -65,14 +65,8 @@ from pathcorr.archive.results import PIPELINE, outcome_result
 from pathcorr.cellfile import default_cell_path, load_cell
 from pathcorr.pipeline import Features
 from pathcorr.recompute import RecomputeSettings, recompute_run
-from pathcorr.recompute_batch import (
-    OLD_ARRAYS,
-    RUN_ARRAYS,
-    _context,
-    _read_each,
-    dask_client,
-    recompute,
-)
+from pathcorr.recompute_batch import dask_client, recompute
+from pathcorr.recompute_worker import OLD_ARRAYS, RUN_ARRAYS, read_each, worker_context
 from pathcorr.report import table
 from pathcorr.simulation.controller import measure, train_station
 from pathcorr.simulation.sensor_source import SimulatedSensor
@@ -141,8 +135,8 @@ def archive_read(root: Path, run_ids: list[str], batch: int = 8) -> None:
     archive = open_archive(root)
     for i in range(0, len(run_ids), batch):
         ids = run_ids[i:i + batch]
-        _read_each(archive, [f"runs/{r}" for r in ids], names=RUN_ARRAYS)
-        _read_each(archive, [f"runs/{r}/results/{PIPELINE}" for r in ids], names=OLD_ARRAYS)
+        read_each(archive, [f"runs/{r}" for r in ids], names=RUN_ARRAYS)
+        read_each(archive, [f"runs/{r}/results/{PIPELINE}" for r in ids], names=OLD_ARRAYS)
 
 
 def compute_only(root: Path, run_ids: list[str]) -> tuple[float, float, float, float]:
@@ -151,9 +145,10 @@ def compute_only(root: Path, run_ids: list[str]) -> tuple[float, float, float, f
     spent in the joint estimate (GTSAM) and in the planner, summed over the runs, and the
     seconds per run inside the native solvers (see :func:`native_seconds`)."""
     archive = open_archive(root)
-    nodes = _read_each(archive, [f"runs/{r}" for r in run_ids], names=RUN_ARRAYS)
+    nodes = read_each(archive, [f"runs/{r}" for r in run_ids], names=RUN_ARRAYS)
     settings = RecomputeSettings()
-    ctx = _context(str(root), nodes[0].attrs["cell_id"], nodes[0].attrs["training_id"], settings.backend)
+    ctx = worker_context(str(root), nodes[0].attrs["cell_id"], nodes[0].attrs["training_id"],
+                         settings.backend)
 
     def one(node: object) -> object:
         a = node.arrays

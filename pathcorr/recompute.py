@@ -15,7 +15,7 @@ Runs are independent but for the ``last_good`` rule (a rejected row holds the pr
 run's row): :func:`recompute_run` plans without a previous table and :func:`hold` applies
 the rule afterwards, in the runs' order, with exactly the planner's result. :func:`changes`
 compares a run's new corrections with the archived ones. The archive, the workers and
-the client are in :mod:`pathcorr.recompute_batch`.
+the client are in :mod:`pathcorr.recompute_worker` and :mod:`pathcorr.recompute_batch`.
 """
 
 from __future__ import annotations

@@ -1,0 +1,287 @@
+"""What runs on a dask worker in a batch recomputation: the archive I/O and the two stages.
+
+The client (:mod:`pathcorr.recompute_batch`) sends each batch of runs through two stages,
+module-level functions that dask sends to the workers by reference, with a small
+:class:`Job` (the archive, the training, the settings, where to write):
+
+1. :func:`compute_batch`: read the batch's features, robot offsets and archived outcomes
+   (:data:`RUN_ARRAYS`, :data:`OLD_ARRAYS`; never the profiles; one concurrent read per
+   batch, :func:`read_each`), recompute each run (:func:`pathcorr.recompute.recompute_run`).
+   The result stays on the worker; :func:`view_batch` gives the client only each run's
+   error, previous run and the tables of the ``last_good`` programs;
+2. :func:`write_batch`, on the worker that holds the batch, with the rows the client held:
+   compare every run with the archived one and write its new results beside the originals,
+   never over them: the result ``recomputed.<label>`` of the run, or a run of another
+   archive (``out``).
+
+A worker keeps what depends only on (archive, cell, training, settings) -- the opened
+archives, the parsed cell, the noise characterisation, the planner's plan (every QP size
+compiled up front, :func:`pathcorr.recompute.plan_for`), the :class:`Context`
+(:func:`worker_context`) -- in caches of its own thread (:func:`_cached`, at most
+:data:`CACHED` per kind), so a long-lived worker builds them once. Two workers never share
+one: the caches are thread-local, and the planner's compiled QPs are not thread-safe.
+
+A run that fails (a corrupt chunk, a missing training, a write refused) is reported in its
+:class:`RunLine`, naming the run and the array; the other runs of the batch go on.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import tomllib
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from pathcorr.archive import (
+    ArchiveStore,
+    CellRecord,
+    RunRecord,
+    add_result,
+    open_archive,
+    read_cell,
+    read_training,
+    write_run,
+)
+from pathcorr.archive.results import OUTCOME_ARRAYS, PIPELINE, PREVIOUS_RUN, outcome_result
+from pathcorr.archive.store import Node
+from pathcorr.cell import Cell
+from pathcorr.cellfile import parse_cell
+from pathcorr.errors import ArchiveError, CellError, PathcorrError
+from pathcorr.noise import cell_feature_noise
+from pathcorr.pipeline import Features
+from pathcorr.recompute import (
+    Context,
+    PartSummary,
+    PointStats,
+    Recomputed,
+    RecomputeSettings,
+    build_context,
+    changes,
+    plan_for,
+    recompute_run,
+    summarise,
+)
+from planner.table import CorrectionTable
+
+RUN_ARRAYS = ("features", "ok", "rms", "robot_offset", "eq8")
+"""What a recomputation reads of an archived run (no profiles)."""
+COPIED_ARRAYS = ("T_wobj_tcp", "trigger_time")
+"""Also read when the runs are written to another archive."""
+OLD_ARRAYS = ("estimate.corrections", "tables.correction")
+"""What the comparison reads of a run's archived outcome."""
+CACHED = 8
+"""Contexts (and cells, plans) a worker keeps per kind."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """What every task needs to know (small, sent with each task). ``name`` of the results
+    written; ``out_ids`` maps the source's cell and training ids to those in ``out``."""
+
+    archive: str
+    training_id: str | None
+    settings: RecomputeSettings
+    name: str
+    out: str | None = None
+    out_ids: Mapping[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Timings:
+    """Worker wall seconds spent reading, computing and writing, and the CPU seconds of the
+    worker processes meanwhile (summed over tasks: CPU below wall means the cores were busy
+    with something else)."""
+
+    read: float = 0.0
+    compute: float = 0.0
+    write: float = 0.0
+    cpu: float = 0.0
+
+    def __add__(self, other: Timings) -> Timings:
+        return Timings(self.read + other.read, self.compute + other.compute, self.write + other.write,
+                       self.cpu + other.cpu)
+
+
+@dataclass(frozen=True)
+class RunLine:
+    """One run of a recomputation: its parts compared, or why it failed (``error``); ``note``
+    says what else happened (no previous run to hold rows from)."""
+
+    run_id: str
+    error: str = ""
+    parts: tuple[PartSummary, ...] = ()
+    note: str = ""
+
+
+# ---------------------------------------------------------------------------- worker caches
+_LOCAL = threading.local()
+
+
+def _cached(kind: str, key: tuple, build: Callable[[], Any]) -> Any:
+    """``build()`` once per worker thread and ``key`` (at most :data:`CACHED` per kind)."""
+    cache = _LOCAL.__dict__.setdefault(kind, {})
+    if key not in cache:
+        if len(cache) >= CACHED:
+            cache.pop(next(iter(cache)))
+        cache[key] = build()
+    return cache[key]
+
+
+def _archive(url: str, writable: bool = False) -> ArchiveStore:
+    return _cached("archive", (url, writable), lambda: open_archive(url, mode="a" if writable else "r"))
+
+
+def _parse(rec: CellRecord) -> Cell:
+    """The archived cell as its file was loaded (relative paths from where it was read)."""
+    try:
+        data = tomllib.loads(rec.text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CellError(f"archived cell {rec.name!r} ({rec.source}): not valid TOML: {exc}") from exc
+    return parse_cell(data, rec.source, base_dir=Path(rec.source).parent)
+
+
+def _cell(url: str, cell_id: str) -> tuple[tuple[str, str], Cell]:
+    """The archived cell and its key (text hash, source): what depends on the cell alone is
+    shared by every archive holding the same cell file."""
+    rec = _cached("cell record", (url, cell_id), lambda: read_cell(_archive(url), cell_id))
+    key = (rec.sha256, rec.source)
+    return key, _cached("cell", key, lambda: _parse(rec))
+
+
+def worker_context(url: str, cell_id: str, training_id: str, backend: str) -> Context:
+    def build() -> Context:
+        key, cell = _cell(url, cell_id)
+        training = read_training(_archive(url), training_id)
+        noise = _cached("noise", key, lambda: cell_feature_noise(cell))
+        plan = _cached("plan", (*key, backend), lambda: plan_for(cell, backend))
+        return build_context(cell, training_id, training.trainings, training.point_names, noise, plan)
+
+    return _cached("context", (url, cell_id, training_id, backend), build)
+
+
+# ---------------------------------------------------------------------------- the two stages
+def read_each(archive: ArchiveStore, paths: list[str], names: Iterable[str] | None = None,
+               skip: tuple[str, ...] = ()) -> list[Node | PathcorrError | None]:
+    """Nodes read concurrently; if that fails, each alone: the node, its error, or None if absent."""
+    try:
+        return list(archive.read_nodes(paths, names=names, skip=skip))
+    except PathcorrError:
+        out: list[Node | PathcorrError | None] = []
+        for path in paths:
+            try:
+                out.append(archive.read_node(path, names=names, skip=skip))
+            except PathcorrError as exc:
+                out.append(None if archive.head(path) is None else exc)
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class _Done:
+    """One run after the first stage: what was read and recomputed, or its error."""
+
+    run_id: str
+    error: str = ""
+    node: Node | None = None
+    old: Node | None = None
+    key: tuple = ()
+    new: Recomputed | None = None
+
+
+def _recompute_one(job: Job, run_id: str, node: Node | PathcorrError | None,
+                   old: Node | PathcorrError | None) -> _Done:
+    if not isinstance(node, Node):
+        raise node or ArchiveError(f"archive {job.archive}: runs/{run_id} does not exist")
+    if isinstance(old, PathcorrError):
+        raise old
+    a, at = node.arrays, node.attrs
+    training_id = job.training_id or at.get("training_id")
+    if training_id is None:
+        raise ArchiveError(f"archive {job.archive}: run {run_id} names no training; give one (--training)")
+    if at.get("cell_id") is None:
+        raise ArchiveError(f"archive {job.archive}: run {run_id} names no archived cell")
+    key = (job.archive, at["cell_id"], training_id, job.settings.backend)
+    features = Features(a["features"], a["ok"], tuple(at["reason"]), a["rms"])
+    new = recompute_run(worker_context(*key), job.settings.estimation, features, a["robot_offset"])
+    return _Done(run_id, node=node, old=old, key=key, new=new)
+
+
+def compute_batch(job: Job, run_ids: tuple[str, ...]) -> tuple[tuple[_Done, ...], Timings]:
+    """Stage 1 of a batch: read and recompute its runs (a failure fails its run only)."""
+    start, cpu = time.perf_counter(), time.process_time()
+    archive = _archive(job.archive)
+    nodes = read_each(archive, [f"runs/{r}" for r in run_ids], names=RUN_ARRAYS + (
+        COPIED_ARRAYS if job.out else ()))
+    olds = read_each(archive, [f"runs/{r}/results/{PIPELINE}" for r in run_ids],
+                      skip=tuple(a for a in OUTCOME_ARRAYS if a not in OLD_ARRAYS))
+    read = time.perf_counter() - start
+    done = []
+    for run_id, node, old in zip(run_ids, nodes, olds, strict=True):
+        try:
+            done.append(_recompute_one(job, run_id, node, old))
+        except PathcorrError as exc:
+            done.append(_Done(run_id, error=str(exc)))
+    return tuple(done), Timings(read, time.perf_counter() - start - read, cpu=time.process_time() - cpu)
+
+
+def view_batch(batch: tuple[tuple[_Done, ...], Timings]) -> tuple[tuple[str, str, str | None, dict], ...]:
+    """What the client needs of a computed batch: per run its error, previous run and the
+    tables of the programs that hold rows."""
+    out = []
+    for d in batch[0]:
+        if d.error:
+            out.append((d.run_id, d.error, None, {}))
+            continue
+        held = worker_context(*d.key).held
+        out.append((d.run_id, "", None if d.old is None else d.old.attrs.get(PREVIOUS_RUN),
+                    {p: t for p, t in d.new.tables.items() if p in held}))
+    return tuple(out)
+
+
+def _write(job: Job, d: _Done, new: Recomputed, previous: str | None) -> None:
+    training_id = d.key[2]
+    attrs = {"recompute": {"archive": job.archive, "training_id": training_id, "name": job.name,
+                           **job.settings.as_json()}}
+    if job.out is None:
+        add_result(_archive(job.archive, writable=True), d.run_id, job.name, outcome_result(
+            new.estimate, new.tables, eq7=new.corrections.eq7, eq8=new.corrections.eq8,
+            previous_run=previous, attrs=attrs))
+        return
+    a, at = d.node.arrays, d.node.attrs
+    write_run(_archive(job.out, writable=True), RunRecord(
+        d.run_id, at["time"], at["workobject_id"], tuple(at["point_names"]), a["T_wobj_tcp"],
+        a["trigger_time"], at["motion_time"], None, new.corrections,
+        training_id=job.out_ids[training_id], cell_id=job.out_ids[at["cell_id"]],
+        settings={**at["settings"], **attrs},
+        results={PIPELINE: outcome_result(new.estimate, new.tables, previous_run=previous, attrs=attrs)}))
+
+
+def write_batch(job: Job, batch: tuple[tuple[_Done, ...], Timings],
+                holds: Mapping[str, tuple[str | None, dict[str, CorrectionTable], str]],
+                ) -> tuple[tuple[RunLine, ...], dict[tuple, PointStats], Timings]:
+    """Stage 2 of a batch: put the held tables in, compare with the archived, write.
+
+    ``holds`` per run id: (previous run, final tables of the programs that hold rows, note).
+    Returns the run lines, the per-point stats of the batch and its timings.
+    """
+    start, cpu = time.perf_counter(), time.process_time()
+    lines, stats = [], {}
+    for d in batch[0]:
+        if d.error:
+            lines.append(RunLine(d.run_id, d.error))
+            continue
+        previous, held, note = holds[d.run_id]
+        new = replace(d.new, tables={**d.new.tables, **held})
+        compared = changes(worker_context(*d.key), d.node.arrays["eq8"], d.old, new)
+        try:
+            _write(job, d, new, previous)
+        except PathcorrError as exc:
+            lines.append(RunLine(d.run_id, str(exc)))
+            continue
+        for c in compared:
+            stats.setdefault((c.part, c.robot, c.names), PointStats(c.part, c.robot, c.names)).add(c)
+        lines.append(RunLine(d.run_id, parts=tuple(summarise(c) for c in compared), note=note))
+    return tuple(lines), stats, batch[1] + Timings(write=time.perf_counter() - start,
+                                                   cpu=time.process_time() - cpu)
