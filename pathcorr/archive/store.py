@@ -21,11 +21,9 @@ the node and the array.
 from __future__ import annotations
 
 import asyncio
-import functools
 import json
 import re
 import uuid
-import zlib
 from collections.abc import Collection, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,13 +32,13 @@ from typing import Any
 import numpy as np
 import zarr.api.asynchronous as za
 from zarr.abc.store import Store
-from zarr.codecs import BloscCodec
 from zarr.core.buffer import Buffer, default_buffer_prototype
-from zarr.core.metadata.v3 import ArrayV3Metadata
 from zarr.core.sync import sync
 from zarr.storage import FsspecStore, LocalStore
 
 from pathcorr.errors import ArchiveError, unknown_choice
+
+from .arrays import array_metadata, chunk_key, compressed, crc, decode_raw, metadata_doc, prepare
 
 FORMAT_ATTR = "pathcorr_archive_format"
 """Root attribute holding the version of pathcorr's archive layout."""
@@ -52,8 +50,6 @@ WRITER_ATTR = "pathcorr_writer"
 """Group attribute: the random token of the writer that claimed the node."""
 RESERVED_PREFIX = "pathcorr_"
 """Attribute keys with this prefix belong to the store, not to records."""
-COMPRESS_MIN_BYTES = 64 * 1024
-"""Arrays at least this large are compressed (blosc lz4 + byte shuffle); smaller ones raw."""
 
 COMPLETE, INCOMPLETE, DAMAGED = "complete", "incomplete", "damaged"
 """The states of a node."""
@@ -122,10 +118,6 @@ def jsonable(value: Any, what: str) -> Any:
         ) from exc
 
 
-def _crc(a: np.ndarray) -> int:
-    return zlib.crc32(a.tobytes())
-
-
 def _key(path: str) -> str:
     return f"{path}/zarr.json" if path else "zarr.json"
 
@@ -133,80 +125,6 @@ def _key(path: str) -> str:
 def _group_doc(attrs: Mapping[str, Any]) -> Buffer:
     doc = {"zarr_format": 3, "node_type": "group", "attributes": dict(attrs)}
     return default_buffer_prototype().buffer.from_bytes(json.dumps(doc, allow_nan=False).encode())
-
-
-def _prepare(path: str, name: str, a: object) -> np.ndarray:
-    """A C-ordered little-endian copy-free view of a storable array (numbers or booleans)."""
-    a = np.asarray(a)
-    if a.dtype.kind not in "biuf":
-        raise ArchiveError(
-            f"{path}: array {name!r} has dtype {a.dtype}; archive arrays hold numbers or booleans "
-            "(strings belong in the attributes)"
-        )
-    return a.astype(a.dtype.newbyteorder("<"), order="C", copy=False)
-
-
-def _compressed(shape: tuple[int, ...] | list[int], dtype: np.dtype) -> bool:
-    return int(np.prod(shape)) * dtype.itemsize >= COMPRESS_MIN_BYTES
-
-
-def _array_metadata(a: np.ndarray) -> ArrayV3Metadata:
-    """zarr v3 metadata of a one-chunk array; large arrays blosc-compressed."""
-    return _metadata(a.shape, a.dtype.name)
-
-
-@functools.lru_cache(maxsize=256)
-def _metadata(shape: tuple[int, ...], dtype_name: str) -> ArrayV3Metadata:
-    dtype = np.dtype(dtype_name)
-    codecs: list[dict[str, Any]] = [{"name": "bytes", "configuration": {"endian": "little"}}]
-    if _compressed(shape, dtype):
-        codecs.append(BloscCodec(cname="lz4", clevel=5, shuffle="shuffle",
-                                 typesize=dtype.itemsize).to_dict())
-    fill = "NaN" if dtype.kind == "f" else (False if dtype.kind == "b" else 0)
-    return ArrayV3Metadata.from_dict({
-        "zarr_format": 3,
-        "node_type": "array",
-        "shape": list(shape),
-        "data_type": dtype_name,
-        "chunk_grid": {"name": "regular",
-                       "configuration": {"chunk_shape": [max(1, s) for s in shape]}},
-        "chunk_key_encoding": {"name": "default", "configuration": {"separator": "/"}},
-        "fill_value": fill,
-        "codecs": codecs,
-        "attributes": {},
-    })
-
-
-@functools.lru_cache(maxsize=256)
-def _metadata_doc(shape: tuple[int, ...], dtype_name: str) -> bytes:
-    """The ``zarr.json`` bytes zarr writes for :func:`_metadata` (zarr's own serialisation)."""
-    return _metadata(shape, dtype_name).to_buffer_dict(default_buffer_prototype())["zarr.json"].to_bytes()
-
-
-def _chunk_key(path: str, ndim: int) -> str:
-    """Key of the one chunk of an ``ndim``-dimensional array at ``path`` (default encoding, '/')."""
-    return f"{path}/c" + "/0" * ndim
-
-
-def _decode_raw(meta: Buffer | None, chunk: Buffer | None, shape: tuple[int, ...],
-                dtype: np.dtype) -> np.ndarray:
-    """An uncompressed one-chunk array from its ``zarr.json`` (checked to be the one this store
-    writes for it) and its chunk (the ``bytes`` codec alone: C-ordered little-endian bytes)."""
-    if meta is None:
-        raise KeyError("its zarr.json is missing")
-    expected = _metadata_doc(shape, dtype.name)
-    if meta.to_bytes() != expected and json.loads(meta.to_bytes()) != json.loads(expected):
-        raise ValueError(f"its zarr.json does not describe a one-chunk {dtype.name} array of shape "
-                         f"{list(shape)}")
-    size = int(np.prod(shape))
-    if size == 0:
-        return np.zeros(shape, dtype)
-    if chunk is None:
-        raise KeyError("its chunk is missing")
-    data = chunk.to_bytes()
-    if len(data) != size * dtype.itemsize:
-        raise ValueError(f"its chunk holds {len(data)} bytes, expected {size * dtype.itemsize}")
-    return np.frombuffer(data, dtype=dtype).reshape(shape)
 
 
 def _make_store(url: str | Path | Store, read_only: bool) -> tuple[Store, str]:
@@ -334,9 +252,9 @@ class ArchiveStore:
                                    + unknown_choice("array", name, tuple(head.arrays)))
         selected = tuple(n for n in selected if n not in skip)
         specs = head.arrays
-        raw = [n for n in selected if not _compressed(specs[n]["shape"], np.dtype(specs[n]["dtype"]))]
+        raw = [n for n in selected if not compressed(specs[n]["shape"], np.dtype(specs[n]["dtype"]))]
         keys = [k for n in raw
-                for k in (_key(f"{path}/{n}"), _chunk_key(f"{path}/{n}", len(specs[n]["shape"])))]
+                for k in (_key(f"{path}/{n}"), chunk_key(f"{path}/{n}", len(specs[n]["shape"])))]
         got = iter(await self._get_many(keys))
         docs = {n: (next(got), next(got)) for n in raw}
         arrays = await asyncio.gather(*(self._read_array(path, n, head.arrays[n], docs.get(n))
@@ -353,11 +271,11 @@ class ArchiveStore:
                                           zarr_format=3)
                 a = np.asarray(await arr.getitem(...))
             else:
-                a = _decode_raw(*raw, tuple(spec["shape"]), dtype)
+                a = decode_raw(*raw, tuple(spec["shape"]), dtype)
         except _ERRORS as exc:
             raise ArchiveError(f"{self.label}: {path}: array {name!r} is unreadable "
                                f"({type(exc).__name__}: {exc})") from exc
-        if list(a.shape) != spec["shape"] or a.dtype.name != spec["dtype"] or _crc(a) != spec["crc32"]:
+        if list(a.shape) != spec["shape"] or a.dtype.name != spec["dtype"] or crc(a) != spec["crc32"]:
             raise ArchiveError(f"{self.label}: {path}: array {name!r} is corrupt (its data do not "
                                "match the completion record)")
         return a
@@ -426,7 +344,7 @@ class ArchiveStore:
         raise ArchiveError(f"{self.label}: no free name {prefix}<n> under {parent} after 100 tries")
 
     def _validated(self, path: str, node: Node) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        arrays = {check_name(n, f"{path}: array name"): _prepare(path, n, a) for n, a in node.arrays.items()}
+        arrays = {check_name(n, f"{path}: array name"): prepare(path, n, a) for n, a in node.arrays.items()}
         reserved = [k for k in node.attrs if str(k).startswith(RESERVED_PREFIX)]
         if reserved:
             raise ArchiveError(f"{path}: attribute {reserved[0]!r} uses the reserved prefix "
@@ -438,9 +356,9 @@ class ArchiveStore:
         attrs = {**attrs, WRITER_ATTR: uuid.uuid4().hex}
         await self._ensure_parents(path)
         await self._claim(path, attrs)
-        packed = {n: a for n, a in arrays.items() if _compressed(a.shape, a.dtype)}
+        packed = {n: a for n, a in arrays.items() if compressed(a.shape, a.dtype)}
         if packed:
-            nodes = {f"{path}/{n}": _array_metadata(a) for n, a in packed.items()}
+            nodes = {f"{path}/{n}": array_metadata(a) for n, a in packed.items()}
             made = {k: v async for k, v in za.create_hierarchy(store=self._store, nodes=nodes)}
             await asyncio.gather(*(
                 made[f"{path}/{n}"].with_config({"write_empty_chunks": True}).setitem(..., a)
@@ -449,13 +367,13 @@ class ArchiveStore:
         # Uncompressed arrays (nearly all): zarr's metadata document, then the chunk as the
         # ``bytes`` codec makes it (the C-ordered little-endian bytes), written directly.
         raw = {n: a for n, a in arrays.items() if n not in packed}
-        await self._set_many([(_key(f"{path}/{n}"), _metadata_doc(a.shape, a.dtype.name))
+        await self._set_many([(_key(f"{path}/{n}"), metadata_doc(a.shape, a.dtype.name))
                               for n, a in raw.items()]
-                             + [(_chunk_key(f"{path}/{n}", a.ndim), a.tobytes())
+                             + [(chunk_key(f"{path}/{n}", a.ndim), a.tobytes())
                                 for n, a in raw.items() if a.size])
         await asyncio.gather(*(self._write(f"{path}/{rel}", {"": part})
                                for rel, part in parts.items() if rel))
-        record = {n: {"shape": list(a.shape), "dtype": a.dtype.name, "crc32": _crc(a)}
+        record = {n: {"shape": list(a.shape), "dtype": a.dtype.name, "crc32": crc(a)}
                   for n, a in arrays.items()}
         await self._store.set(_key(path), _group_doc({**attrs, COMPLETE_ATTR: {"arrays": record}}))
 
