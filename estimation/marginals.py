@@ -24,6 +24,7 @@ import gtsam
 import numba
 import numpy as np
 
+from .blocks6 import mul, mul_t, upper_inverse, upper_solve, upper_transpose_solve
 from .prior import Chain
 
 
@@ -75,40 +76,6 @@ def square_root_blocks(bayes_net: gtsam.GaussianBayesNet, n_points: int) -> Squa
 
 
 @numba.njit(cache=True, fastmath={"reassoc", "contract"})
-def _mul(out: np.ndarray, a: np.ndarray, b: np.ndarray, scale: float) -> None:
-    """``out += scale * a @ b`` for 6x6 blocks."""
-    for i in range(6):
-        for j in range(6):
-            acc = 0.0
-            for m in range(6):
-                acc += a[i, m] * b[m, j]
-            out[i, j] += scale * acc
-
-
-@numba.njit(cache=True, fastmath={"reassoc", "contract"})
-def _mul_t(out: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
-    """``out += a @ b.T`` for 6x6 blocks."""
-    for i in range(6):
-        for j in range(6):
-            acc = 0.0
-            for m in range(6):
-                acc += a[i, m] * b[j, m]
-            out[i, j] += acc
-
-
-@numba.njit(cache=True, fastmath={"reassoc", "contract"})
-def _upper_inverse(R: np.ndarray, inv: np.ndarray) -> None:
-    """Inverse of an upper-triangular 6x6 block by back substitution, into ``inv``."""
-    inv[:] = 0.0
-    for j in range(6):
-        for i in range(j, -1, -1):
-            acc = 1.0 if i == j else 0.0
-            for m in range(i + 1, j + 1):
-                acc -= R[i, m] * inv[m, j]
-            inv[i, j] = acc / R[i, i]
-
-
-@numba.njit(cache=True, fastmath={"reassoc", "contract"})
 def _backward_sweep(R: np.ndarray, S_next: np.ndarray, S_T: np.ndarray, linked: np.ndarray,
                     cov_TT: np.ndarray, cov_dd: np.ndarray, cov_dT: np.ndarray,
                     cov_dn: np.ndarray) -> None:
@@ -117,46 +84,26 @@ def _backward_sweep(R: np.ndarray, S_next: np.ndarray, S_T: np.ndarray, linked: 
     G_n = np.empty((6, 6))
     G_T = np.empty((6, 6))
     dd = np.empty((6, 6))
-    _upper_inverse(R[n], R_inv)
-    _mul_t(cov_TT, R_inv, R_inv)
+    upper_inverse(R[n], R_inv)
+    mul_t(cov_TT, R_inv, R_inv)
     for k in range(n - 1, -1, -1):
-        _upper_inverse(R[k], R_inv)
+        upper_inverse(R[k], R_inv)
         G_T[:] = 0.0
-        _mul(G_T, R_inv, S_T[k], -1.0)
+        mul(G_T, R_inv, S_T[k], -1.0)
         dd[:] = 0.0
-        _mul_t(dd, R_inv, R_inv)
+        mul_t(dd, R_inv, R_inv)
         if linked[k]:
             G_n[:] = 0.0
-            _mul(G_n, R_inv, S_next[k], -1.0)
-            _mul(cov_dn[k], G_n, cov_dd[k + 1], 1.0)
-            _mul_t(cov_dn[k], G_T, cov_dT[k + 1])
-            _mul(cov_dT[k], G_n, cov_dT[k + 1], 1.0)
-            _mul_t(dd, cov_dn[k], G_n)
-        _mul(cov_dT[k], G_T, cov_TT, 1.0)
-        _mul_t(dd, cov_dT[k], G_T)
+            mul(G_n, R_inv, S_next[k], -1.0)
+            mul(cov_dn[k], G_n, cov_dd[k + 1], 1.0)
+            mul_t(cov_dn[k], G_T, cov_dT[k + 1])
+            mul(cov_dT[k], G_n, cov_dT[k + 1], 1.0)
+            mul_t(dd, cov_dn[k], G_n)
+        mul(cov_dT[k], G_T, cov_TT, 1.0)
+        mul_t(dd, cov_dT[k], G_T)
         for i in range(6):
             for j in range(6):
                 cov_dd[k, i, j] = 0.5 * (dd[i, j] + dd[j, i])
-
-
-@numba.njit(cache=True)
-def _upper_solve(R: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """``out = R^-1 b`` for an upper-triangular 6x6 ``R``."""
-    for i in range(5, -1, -1):
-        acc = b[i]
-        for m in range(i + 1, 6):
-            acc -= R[i, m] * out[m]
-        out[i] = acc / R[i, i]
-
-
-@numba.njit(cache=True)
-def _upper_transpose_solve(R: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """``out = R^-T b`` for an upper-triangular 6x6 ``R``."""
-    for i in range(6):
-        acc = b[i]
-        for m in range(i):
-            acc -= R[m, i] * out[m]
-        out[i] = acc / R[i, i]
 
 
 @numba.njit(cache=True)
@@ -173,15 +120,15 @@ def _information_solve(R: np.ndarray, S_next: np.ndarray, S_T: np.ndarray, v: np
             for i in range(6):
                 for m in range(6):
                     rhs[i] -= S_next[k - 1, m, i] * y[k - 1, m]
-        _upper_transpose_solve(R[k], rhs, y[k])
+        upper_transpose_solve(R[k], rhs, y[k])
     rhs[:] = v[n]
     for k in range(n):
         for i in range(6):
             for m in range(6):
                 rhs[i] -= S_T[k, m, i] * y[k, m]
-    _upper_transpose_solve(R[n], rhs, y[n])
+    upper_transpose_solve(R[n], rhs, y[n])
     # R x = y, backwards.
-    _upper_solve(R[n], y[n], x[n])
+    upper_solve(R[n], y[n], x[n])
     for k in range(n - 1, -1, -1):
         rhs[:] = y[k]
         for i in range(6):
@@ -189,7 +136,7 @@ def _information_solve(R: np.ndarray, S_next: np.ndarray, S_T: np.ndarray, v: np
                 rhs[i] -= S_T[k, i, m] * x[n, m]
                 if k + 1 < n:
                     rhs[i] -= S_next[k, i, m] * x[k + 1, m]
-        _upper_solve(R[k], rhs, x[k])
+        upper_solve(R[k], rhs, x[k])
 
 
 def information_solve(blocks: SquareRootBlocks, chain: Chain, v_theta: np.ndarray,

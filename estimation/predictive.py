@@ -18,37 +18,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from .blocks6 import cholesky_solve, upper_cholesky
 from .model import Measurements
-
-
-@numba.njit(cache=True)
-def _cholesky(A: np.ndarray, L: np.ndarray) -> None:
-    """Lower Cholesky factor ``L`` of a symmetric positive definite 6x6 ``A``."""
-    for j in range(6):
-        acc = A[j, j]
-        for m in range(j):
-            acc -= L[j, m] * L[j, m]
-        L[j, j] = np.sqrt(acc)
-        for i in range(j + 1, 6):
-            acc = A[i, j]
-            for m in range(j):
-                acc -= L[i, m] * L[j, m]
-            L[i, j] = acc / L[j, j]
-
-
-@numba.njit(cache=True)
-def _solve(L: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """``out = (L L^T)^-1 b`` by forward and back substitution."""
-    for i in range(6):
-        acc = b[i]
-        for m in range(i):
-            acc -= L[i, m] * out[m]
-        out[i] = acc / L[i, i]
-    for i in range(5, -1, -1):
-        acc = out[i]
-        for m in range(i + 1, 6):
-            acc -= L[m, i] * out[m]
-        out[i] = acc / L[i, i]
 
 
 @numba.njit(cache=True)
@@ -56,7 +27,8 @@ def _predictive_norms(W: np.ndarray, cov: np.ndarray, index: np.ndarray, weights
                       residual: np.ndarray, out: np.ndarray) -> None:
     WC = np.empty((6, 6))
     A = np.empty((6, 6))
-    L = np.empty((6, 6))
+    U = np.empty((6, 6))
+    scratch = np.empty(6)
     A_inv = np.empty((6, 6))
     V = np.empty((6, 6))
     unit = np.empty(6)
@@ -78,11 +50,11 @@ def _predictive_norms(W: np.ndarray, cov: np.ndarray, index: np.ndarray, weights
                 for m in range(6):
                     acc += WC[i, m] * W[p, j, m]
                 A[i, j] = A[j, i] = (1.0 if i == j else 0.0) - w * acc
-        _cholesky(A, L)
+        upper_cholesky(A, U)
         for j in range(6):
             unit[:] = 0.0
             unit[j] = 1.0
-            _solve(L, unit, column)
+            cholesky_solve(U, unit, scratch, column)
             A_inv[:, j] = column
         # M = I - A, so M A^-1 = A^-1 - I and V = I + (A^-1 - I) / w.
         for i in range(6):
@@ -92,8 +64,8 @@ def _predictive_norms(W: np.ndarray, cov: np.ndarray, index: np.ndarray, weights
                 acc += a_ij * residual[p, j]
                 V[i, j] = (1.0 if i == j else 0.0) + (a_ij - (1.0 if i == j else 0.0)) / w
             e[i] = acc
-        _cholesky(V, L)
-        _solve(L, e, y)
+        upper_cholesky(V, U)
+        cholesky_solve(U, e, scratch, y)
         acc = 0.0
         for i in range(6):
             acc += e[i] * y[i]
