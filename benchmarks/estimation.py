@@ -18,7 +18,8 @@ from 2 mm / 1 mrad) is solved repeatedly; medians are printed in ms:
   prior graph built beforehand (:func:`estimation.prepare_prior`), as for repeated runs
   of one robot program; ``back to back``: ``prepared none`` repeated alone, run after run
   (as a station solves consecutive runs; the interleaved columns share the caches with the
-  other candidates);
+  other candidates); ``in GTSAM``: of that, the mean time inside GTSAM's compiled calls
+  (cProfile, :mod:`benchmarks.native`), the floor no Python-side work removes;
 * ``scipy``: build + ``spsolve`` of the normal equations of the same linearised problem,
   mean only (:mod:`estimation.baseline`): the floor; ``ratio`` = estimate none / scipy,
   ``ratio prep.`` = prepared none / scipy.
@@ -34,6 +35,7 @@ from collections.abc import Callable
 import gtsam
 import numpy as np
 
+from benchmarks.native import native_seconds
 from estimation import EstimationSettings, estimate, prepare_prior
 from estimation import graph as gtsam_graph
 from estimation.baseline import sparse_step
@@ -115,6 +117,8 @@ def bench(n: int, repeats: int, rng: np.random.Generator) -> dict[str, float | s
         estimate(problem, settings, prior)
         back_to_back.append(time.perf_counter() - start)
     times["back to back"] = 1e3 * float(np.median(back_to_back))
+    times["in GTSAM"] = 1e3 * native_seconds(
+        lambda: [estimate(problem, settings, prior) for _ in range(repeats)]) / repeats
     row: dict[str, float | str] = {"N": n, **times}
     for name in ("estimate none", "prepared none", "prepared huber"):
         row[name] = f"{times[name]:7.2f} ({results[name].iterations})"
@@ -135,7 +139,7 @@ def main(argv: list[str] | None = None) -> None:
     rng = np.random.default_rng(args.seed)
     estimate(sample(rng, make_layout(30))[0])  # load the compiled kernels once
     columns = ["N", "build", "solve", "marg", "gtsam.Marginals", "estimate none",
-               "prepared none", "back to back", "prepared huber", "scipy", "ratio", "ratio prep."]
+               "prepared none", "back to back", "in GTSAM", "prepared huber", "scipy", "ratio", "ratio prep."]
     print(" | ".join(f"{c:>14}" for c in columns))
     for n in args.sizes:
         row = bench(n, max(3, args.repeats if n <= 500 else args.repeats // 4), rng)

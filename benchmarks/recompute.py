@@ -38,19 +38,17 @@ The machine's load average is printed with every figure: the cores are shared.
 from __future__ import annotations
 
 import argparse
-import cProfile
 import os
-import pstats
 import shutil
 import tempfile
 import time
-from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import numpy as np
 import zarr
 
+from benchmarks.native import native_seconds
 from pathcorr.archive import (
     CellRecord,
     RunRecord,
@@ -143,7 +141,7 @@ def compute_only(root: Path, run_ids: list[str]) -> tuple[float, float, float, f
     """:func:`pathcorr.recompute.recompute_run` of every run in this process, the data read
     beforehand: the compute ceiling of one worker. Returns the wall seconds, the seconds
     spent in the joint estimate (GTSAM) and in the planner, summed over the runs, and the
-    seconds per run inside the native solvers (see :func:`native_seconds`)."""
+    seconds per run inside the compiled solvers (:func:`benchmarks.native.native_seconds`)."""
     archive = open_archive(root)
     nodes = read_each(archive, [f"runs/{r}" for r in run_ids], names=RUN_ARRAYS)
     settings = RecomputeSettings()
@@ -163,23 +161,12 @@ def compute_only(root: Path, run_ids: list[str]) -> tuple[float, float, float, f
         estimating += new.estimate.solve_time
         planning += sum(t.solve_time for t in new.tables.values())
     wall = time.perf_counter() - start
-    return wall, estimating, planning, native_seconds(lambda: [one(node) for node in nodes[:NATIVE_RUNS]])
+    native = native_seconds(lambda: [one(node) for node in nodes[:NATIVE_RUNS]]) / NATIVE_RUNS
+    return wall, estimating, planning, native
 
 
 NATIVE_RUNS = 100
-NATIVE = ("gtsam", "DefaultSolver", "measurement_factors")
-"""cProfile entries counted as native solver time: GTSAM's compiled calls, Clarabel's solver
-methods, and the loop that constructs GTSAM's ``JacobianFactor`` objects (cProfile books
-pybind11 constructors to their caller)."""
-
-
-def native_seconds(fn: Callable[[], object]) -> float:
-    """Seconds per run that cProfile attributes (own time) to :data:`NATIVE` entries while
-    ``fn`` recomputes :data:`NATIVE_RUNS` runs: what no Python-side work can remove."""
-    profile = cProfile.Profile()
-    profile.runcall(fn)
-    stats = pstats.Stats(profile).stats  # {(file, line, name): (cc, nc, tottime, cumtime, callers)}
-    return sum(v[2] for k, v in stats.items() if any(n in f"{k[0]}:{k[2]}" for n in NATIVE)) / NATIVE_RUNS
+"""Runs profiled for the time inside the compiled solvers (:mod:`benchmarks.native`)."""
 
 
 def different_results(a: Path, b: Path, run_ids: list[str], name: str, batch: int = 50) -> list[str]:
