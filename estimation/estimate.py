@@ -4,7 +4,8 @@ Gauss-Newton on ``theta`` (the only nonlinearity is ``R p`` in the pose correcti
 IRLS robust weights. GTSAM eliminates the linear :class:`gtsam.GaussianFactorGraph` of the
 rows linearised at ``theta_lin``; further Gauss-Newton steps reuse that factorisation
 (block substitution with the Bayes net's square-root blocks) with the exact gradient.
-Marginals come from the last Bayes net (:mod:`estimation.marginals`). See docs/estimation.md for the model.
+Marginals come from the last Bayes net (:mod:`estimation.marginals`). See docs/estimation.md
+for the model.
 """
 
 from __future__ import annotations
@@ -154,8 +155,8 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
     iterate is at least ``settings.tol``, the exact gradient at the iterate is computed
     and a step ``x_f - H^-1 (g - g_lin)`` is taken with two block substitutions on the
     Bayes net's square-root blocks (the fixed point is the exact nonlinear optimum) until
-    the predicted next step is below ``tol`` (whitened residual units). The graph is refactorised when
-    robust weights move by ``tol`` or more (only those points' factors are rebuilt) and
+    the predicted next step is below ``tol`` (whitened residual units). The graph is
+    refactorised when robust weights move by ``tol`` or more (only those points' factors are rebuilt) and
     relinearised at the iterate when its linearisation error exceeds :data:`RELINEARISE`.
     Stops when no step is needed (``converged``) or after ``max_iterations`` GTSAM calls.
     """

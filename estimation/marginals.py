@@ -41,7 +41,7 @@ class SquareRootBlocks:
     S_T: np.ndarray
 
 
-@numba.njit(cache=True, fastmath={"reassoc", "contract"})
+@numba.njit(cache=True)
 def _scatter(rows: np.ndarray, cols: np.ndarray, values: np.ndarray, R: np.ndarray,
              S_next: np.ndarray, S_T: np.ndarray) -> None:
     n = S_T.shape[0]
