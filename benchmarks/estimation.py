@@ -39,7 +39,7 @@ from benchmarks.native import native_seconds
 from estimation import EstimationSettings, estimate, prepare_prior
 from estimation import graph as gtsam_graph
 from estimation.baseline import sparse_step
-from estimation.marginals import correction_covariance, joint_blocks, square_root_blocks
+from estimation.marginals import posterior_covariances
 from estimation.model import (
     linearise_measurements,
     linearise_pose,
@@ -78,18 +78,18 @@ def bench(n: int, repeats: int, rng: np.random.Generator) -> dict[str, float | s
         meas = whiten_measurements(problem)
         lin = linearise_measurements(meas, linearise_pose(np.zeros(6), problem.p_wobj),
                                      np.ones(everyone.size))
+        groups = gtsam_graph.factor_groups(meas, chain)
         linear = gtsam_graph.assemble(gtsam_graph.prior_graph(problem, chain),
-                                      gtsam_graph.measurement_factors(meas, lin, chain, n,
-                                                                      everyone))
+                                      gtsam_graph.measurement_factors(
+                                          meas, lin, chain, n, groups, np.arange(groups.first.size)))
         return linear, gtsam.VariableIndex(linear)
 
     linear, index = build()
     solution = gtsam_graph.solve(linear, chain, ordering, index)
 
     def marginals():
-        joint = joint_blocks(square_root_blocks(solution.bayes_net, n), chain)
-        C = pose_correction_jacobian(solution.theta, problem.p_wobj)
-        return correction_covariance(C, joint.T, joint.dT, joint.dd)
+        return posterior_covariances(solution.blocks, chain,
+                                     pose_correction_jacobian(solution.theta, problem.p_wobj))
 
     def gtsam_marginals():
         m = gtsam.Marginals(linear, solution.bayes_net.optimize())

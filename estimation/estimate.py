@@ -16,26 +16,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import graph
-from .marginals import (
-    JointBlocks,
-    SquareRootBlocks,
-    correction_covariance,
-    information_solve,
-    joint_blocks,
-    square_root_blocks,
-)
+from .bayes_net import information_solve
+from .marginals import JointBlocks, posterior_covariances
 from .model import (
     LinearisedMeasurements,
     Measurements,
-    PoseLinearisation,
+    evaluate,
     gradient_mismatch,
-    linearisation_error,
     linearise_measurements,
     linearise_pose,
-    pose_correction,
     pose_from_theta,
     whiten_measurements,
-    whitened_residual,
 )
 from .predict import predict_corrections
 from .predictive import predictive_norm
@@ -119,28 +110,21 @@ relinearised and refactorised instead of taking simplified Gauss-Newton steps.""
 
 
 def _simplified_step(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np.ndarray,
-                     chain: Chain, solution: graph.GraphSolution, blocks: SquareRootBlocks,
-                     theta: np.ndarray, deviations: np.ndarray, residual: np.ndarray,
+                     chain: Chain, solution: graph.GraphSolution, theta: np.ndarray,
+                     deviations: np.ndarray, residual: np.ndarray,
                      weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Newton step with the factorisation of ``solution``: ``x_f - H^-1 (g - g_lin)``.
 
     ``H (x - x_f)`` is the gradient of the factorised linear problem at ``x``, so adding
     the measurement rows' gradient mismatch gives the exact gradient ``g(x)``, and
     ``x - H^-1 g(x) = x_f - H^-1 (g - g_lin)(x)``; ``H^-1`` by block substitution with the
-    Bayes net's ``blocks``.
+    Bayes net's blocks.
     """
     g_theta, g_meas = gradient_mismatch(meas, lin, p_wobj, theta, deviations, residual, weights)
     g_dev = np.zeros_like(deviations)
     g_dev[meas.index] = g_meas
-    step_theta, step_dev = information_solve(blocks, chain, g_theta, g_dev)
+    step_theta, step_dev = information_solve(solution.blocks, chain, g_theta, g_dev)
     return solution.theta - step_theta, solution.deviations - step_dev
-
-
-def _covariance(blocks: SquareRootBlocks, chain: Chain,
-                pose: PoseLinearisation) -> tuple[JointBlocks, np.ndarray]:
-    """Joint blocks and per-point correction covariances (N, 6, 6) of one factorisation."""
-    joint = joint_blocks(blocks, chain)
-    return joint, correction_covariance(pose.C, joint.T, joint.dT, joint.dd)
 
 
 def estimate(problem: EstimationProblem, settings: EstimationSettings | None = None,
@@ -171,14 +155,14 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
     chain, ordering = prior.chain, prior.ordering
     meas = whiten_measurements(problem, prior.whitening(problem))
     everyone = np.arange(meas.index.size)
-    pose = linearise_pose(np.zeros(6), problem.p_wobj)
+    pose = prior.nominal  # the first linearisation: theta = 0
     weights = np.ones(meas.index.size)
     lin = linearise_measurements(meas, pose, weights)
-    factors = graph.measurement_factors(meas, lin, chain, n, everyone)
+    groups = prior.factor_groups(meas)
+    factors = graph.measurement_factors(meas, lin, chain, n, groups, np.arange(groups.first.size))
     linear = graph.assemble(prior.graph, factors)
     variable_index = prior.variable_index(linear, meas.index)
     solution = graph.solve(linear, chain, ordering, variable_index)
-    blocks = square_root_blocks(solution.bayes_net, n)
     theta, deviations = solution.theta, solution.deviations
     previous = None  # whitened residual before the last simplified step
     iteration, converged = 1, False
@@ -186,14 +170,12 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
     rejected = np.zeros(meas.index.size, dtype=bool)
     robust = settings.robust != "none"
     while True:
-        c_theta = pose_correction(theta, problem.p_wobj)
-        corrections = c_theta + deviations
-        residual = whitened_residual(meas, corrections)
+        at = evaluate(meas, pose, theta, deviations, problem.p_wobj)
+        corrections, residual, mismatch = at.corrections, at.residual, at.mismatch
         if robust:  # the weights follow the predictive norms (without a loss: reported, at the end)
             if covariance is None or covariance[0] is not solution:
-                covariance = (solution, *_covariance(blocks, chain, pose))
+                covariance = (solution, *posterior_covariances(solution.blocks, chain, pose.C))
             norm = predictive_norm(meas, residual, weights, covariance[2])
-        mismatch = np.abs(linearisation_error(meas, pose, theta, c_theta)).max(initial=0.0)
         # Contraction of the simplified steps: the Jacobian depends on the rotation only and
         # changes by at most ~2 |r - r_lin| relative, so the next step is that times the last.
         next_step = np.inf if previous is None else (
@@ -222,7 +204,7 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
         iteration += 1
         if reweight.size == 0 and mismatch < RELINEARISE:
             theta, deviations = _simplified_step(meas, lin, problem.p_wobj, chain, solution,
-                                                 blocks, theta, deviations, residual, weights)
+                                                 theta, deviations, residual, weights)
             previous = residual
             continue
         if mismatch >= RELINEARISE:
@@ -232,17 +214,17 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
             weights[reweight] = new_weights[reweight]
             changed = reweight
         lin = linearise_measurements(meas, pose, weights)
-        rebuilt = graph.measurement_factors(meas, lin, chain, n, changed)
+        changed = np.unique(groups.group[changed])
+        rebuilt = graph.measurement_factors(meas, lin, chain, n, groups, changed)
         for slot, factor in zip(changed.tolist(), rebuilt, strict=True):
             factors[slot] = factor
         solution = graph.solve(graph.assemble(prior.graph, factors), chain, ordering,
                                variable_index)
-        blocks = square_root_blocks(solution.bayes_net, n)
         theta, deviations = solution.theta, solution.deviations
         previous = None
 
     if covariance is None or covariance[0] is not solution:
-        covariance = (solution, *_covariance(blocks, chain, pose))
+        covariance = (solution, *posterior_covariances(solution.blocks, chain, pose.C))
     _, joint, cov = covariance
     if not robust:
         norm = predictive_norm(meas, residual, weights, cov)

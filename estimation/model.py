@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import gtsam
+import numba
 import numpy as np
 
 from pathcorr.errors import EstimationError
@@ -176,27 +177,113 @@ class LinearisedMeasurements:
     b: np.ndarray
 
 
+@numba.njit(cache=True)
+def _linearise(W: np.ndarray, z: np.ndarray, index: np.ndarray, C: np.ndarray, c: np.ndarray,
+               theta0: np.ndarray, weights: np.ndarray, A_T: np.ndarray, A_d: np.ndarray,
+               b: np.ndarray) -> None:
+    offset = np.empty(6)
+    for m in range(W.shape[0]):
+        i = index[m]
+        s = np.sqrt(weights[m])
+        for r in range(6):
+            acc = c[i, r]
+            for j in range(6):
+                acc -= C[i, r, j] * theta0[j]
+            offset[r] = acc
+        for r in range(6):
+            acc = 0.0
+            for j in range(6):
+                A_d[m, r, j] = s * W[m, r, j]
+                acc += W[m, r, j] * offset[j]
+                t = 0.0
+                for q in range(6):
+                    t += W[m, r, q] * C[i, q, j]
+                A_T[m, r, j] = s * t
+            b[m, r] = s * (z[m, r] - acc)
+
+
 def linearise_measurements(meas: Measurements, pose: PoseLinearisation,
                            weights: np.ndarray) -> LinearisedMeasurements:
     """Linearise the whitened measurement rows at ``pose.theta`` with per-point weights (M,).
 
     ``W (c(theta0) + C (theta - theta0) + d) - z`` with ``C`` the pose-correction Jacobian,
-    each point's rows scaled by ``sqrt(weight)``.
+    each point's rows scaled by ``sqrt(weight)``: ``A_T = s W C``, ``A_d = s W``,
+    ``b = s (z - W (c(theta0) - C theta0))`` (numba, one pass over the points).
     """
-    C, c0 = pose.C[meas.index], pose.c[meas.index]
-    s = np.sqrt(weights)[:, None]
-    A_T = (meas.W @ C) * s[:, :, None]
-    b = (meas.z - np.einsum("mij,mj->mi", meas.W, c0 - C @ pose.theta)) * s
-    return LinearisedMeasurements(A_T=A_T, A_d=meas.W * s[:, :, None], b=b)
+    m = meas.index.size
+    A_T, A_d, b = np.empty((m, 6, 6)), np.empty((m, 6, 6)), np.empty((m, 6))
+    _linearise(meas.W, meas.z, meas.index, pose.C, pose.c, pose.theta,
+               np.ascontiguousarray(weights, dtype=float), A_T, A_d, b)
+    return LinearisedMeasurements(A_T=A_T, A_d=A_d, b=b)
 
 
-def linearisation_error(meas: Measurements, pose: PoseLinearisation, theta1: np.ndarray,
-                        c1: np.ndarray) -> np.ndarray:
-    """Whitened error (M, 6) of the measurement rows linearised at ``pose.theta``, at ``theta1``;
-    ``c1`` (N, 6) is :func:`pose_correction` at ``theta1`` of all points."""
-    i = meas.index
-    linear = pose.c[i] + pose.C[i] @ (theta1 - pose.theta)
-    return np.einsum("mij,mj->mi", meas.W, c1[i] - linear)
+@dataclass(frozen=True)
+class Evaluation:
+    """The model at an iterate ``(theta, deviations)``.
+
+    Attributes:
+        c: (N, 6) :func:`pose_correction` at ``theta``.
+        corrections: (N, 6) ``c + deviations``.
+        residual: (M, 6) whitened residuals ``W corrections - z`` of the measured points.
+        mismatch: max over the measured points of the whitened linearisation error
+            ``|W (c - c(theta0) - C (theta - theta0))|`` of the rows linearised at ``theta0``.
+    """
+
+    c: np.ndarray
+    corrections: np.ndarray
+    residual: np.ndarray
+    mismatch: float
+
+
+@numba.njit(cache=True)
+def _evaluate(R: np.ndarray, theta: np.ndarray, deviations: np.ndarray, p_wobj: np.ndarray,
+              W: np.ndarray, z: np.ndarray, index: np.ndarray, c0: np.ndarray, C0: np.ndarray,
+              theta0: np.ndarray, c: np.ndarray, corrections: np.ndarray,
+              residual: np.ndarray) -> float:
+    for i in range(p_wobj.shape[0]):
+        for r in range(3):
+            acc = theta[r] - p_wobj[i, r]
+            for j in range(3):
+                acc += R[r, j] * p_wobj[i, j]
+            c[i, r] = acc
+            c[i, r + 3] = theta[r + 3]
+        for r in range(6):
+            corrections[i, r] = c[i, r] + deviations[i, r]
+    step = np.empty(6)
+    for j in range(6):
+        step[j] = theta[j] - theta0[j]
+    error = np.empty(6)
+    worst = 0.0
+    for m in range(index.size):
+        i = index[m]
+        for r in range(6):
+            acc = c[i, r] - c0[i, r]
+            for j in range(6):
+                acc -= C0[i, r, j] * step[j]
+            error[r] = acc
+        for r in range(6):
+            res = -z[m, r]
+            lin = 0.0
+            for j in range(6):
+                res += W[m, r, j] * corrections[i, j]
+                lin += W[m, r, j] * error[j]
+            residual[m, r] = res
+            worst = max(worst, abs(lin))
+    return worst
+
+
+def evaluate(meas: Measurements, pose: PoseLinearisation, theta: np.ndarray,
+             deviations: np.ndarray, p_wobj: np.ndarray) -> Evaluation:
+    """:class:`Evaluation` at ``theta`` (6,), ``deviations`` (N, 6) of the points ``p_wobj``
+    (N, 3) m, with the linearisation ``pose`` (numba, one pass)."""
+    n = p_wobj.shape[0]
+    c, corrections = np.empty((n, 6)), np.empty((n, 6))
+    residual = np.empty((meas.index.size, 6))
+    theta = np.ascontiguousarray(theta, dtype=float)
+    mismatch = _evaluate(exp_so3(theta[3:]), theta, np.ascontiguousarray(deviations, dtype=float),
+                         np.ascontiguousarray(p_wobj, dtype=float), meas.W, meas.z, meas.index,
+                         pose.c, pose.C, pose.theta, c, corrections, residual)
+    return Evaluation(c=c, corrections=corrections, residual=residual, mismatch=float(mismatch))
 
 
 def gradient_mismatch(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np.ndarray,
@@ -204,7 +291,7 @@ def gradient_mismatch(meas: Measurements, lin: LinearisedMeasurements, p_wobj: n
                       weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Gradient of the weighted measurement rows at ``(theta, deviations)`` minus the
     gradient of their linearisation ``lin`` (same weights): ``(g_theta (6,), g_d (M, 6))``.
-    ``residual`` (M, 6) is :func:`whitened_residual` at ``(theta, deviations)``.
+    ``residual`` (M, 6) is :attr:`Evaluation.residual` at ``(theta, deviations)``.
 
     Prior and chain rows are linear, so this is all that separates the exact least-squares
     gradient from the one of the factorised linear problem.
@@ -217,8 +304,3 @@ def gradient_mismatch(meas: Measurements, lin: LinearisedMeasurements, p_wobj: n
     J_T = (meas.W @ pose_correction_jacobian(theta, p)) * s[:, :, None]
     g_theta = np.einsum("mij,mi->j", J_T, r_true) - np.einsum("mij,mi->j", lin.A_T, r_lin)
     return g_theta, np.einsum("mij,mi->mj", lin.A_d, r_true - r_lin)
-
-
-def whitened_residual(meas: Measurements, corrections: np.ndarray) -> np.ndarray:
-    """Whitened residuals (M, 6) of full corrections (N, 6) at the measured points."""
-    return np.einsum("mij,mj->mi", meas.W, corrections[meas.index]) - meas.z

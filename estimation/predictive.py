@@ -7,10 +7,13 @@ whitening rows ``W`` (6, 6; unused rows 0), its posterior correction covariance 
 robust weight ``w`` and whitened residual ``r``, the hat block is ``M = w W C W^T``; with
 ``A = I - M`` the predictive residual ``e = A^-1 r`` has covariance
 ``V = I + M A^-1 / w = I + (A^-1 - I) / w`` (unit whitened noise), and the norm is
-``sqrt(e^T V^-1 e)``; for ``w = 1`` it is ``sqrt(r^T A^-1 r)``. ``A`` and ``V`` are
-symmetric positive definite (the eigenvalues of ``M`` lie in [0, 1)): two 6x6 Cholesky
-factorisations per point, compiled with numba (numpy's batched 6x6 solves cost several
-times more at N = 500).
+``sqrt(e^T V^-1 e)``; for ``w = 1`` it is ``sqrt(r^T A^-1 r)``. The eigenvalues of ``M`` lie
+in [0, 1), so ``A`` is symmetric positive definite, and since ``V = A^-1 (I + (w - 1) A) / w``
+with commuting factors, ``e^T V^-1 e = w r^T K^-1 r`` with ``K = A + (w - 1) A^2 =
+w I + (1 - 2 w) M - (1 - w) M^2`` (formed from ``M``: no cancellation for small ``w``),
+positive definite for ``w`` in (0, 1]: one Cholesky factorisation per point, of the size of its
+trained DOFs (the unused rows give ``A = I`` there), compiled with numba (numpy's batched
+6x6 solves cost several times more at N = 500).
 """
 
 from __future__ import annotations
@@ -23,53 +26,43 @@ from .model import Measurements
 
 
 @numba.njit(cache=True)
-def _predictive_norms(W: np.ndarray, cov: np.ndarray, index: np.ndarray, weights: np.ndarray,
-                      residual: np.ndarray, out: np.ndarray) -> None:
+def _predictive_norms(W: np.ndarray, cov: np.ndarray, index: np.ndarray, rows: np.ndarray,
+                      weights: np.ndarray, residual: np.ndarray, out: np.ndarray) -> None:
     WC = np.empty((6, 6))
-    A = np.empty((6, 6))
+    M = np.empty((6, 6))
+    K = np.empty((6, 6))
     U = np.empty((6, 6))
     scratch = np.empty(6)
-    A_inv = np.empty((6, 6))
-    V = np.empty((6, 6))
-    unit = np.empty(6)
-    column = np.empty(6)
-    e = np.empty(6)
     y = np.empty(6)
     for p in range(W.shape[0]):
+        k = rows[p]  # the trained rows; the others are 0 and add nothing
         w = weights[p]
         C = cov[index[p]]
-        for i in range(6):
+        for i in range(k):
             for j in range(6):
                 acc = 0.0
                 for m in range(6):
                     acc += W[p, i, m] * C[m, j]
                 WC[i, j] = acc
-        for i in range(6):
+        for i in range(k):
             for j in range(i + 1):
                 acc = 0.0
                 for m in range(6):
                     acc += WC[i, m] * W[p, j, m]
-                A[i, j] = A[j, i] = (1.0 if i == j else 0.0) - w * acc
-        upper_cholesky(A, U)
-        for j in range(6):
-            unit[:] = 0.0
-            unit[j] = 1.0
-            cholesky_solve(U, unit, scratch, column)
-            A_inv[:, j] = column
-        # M = I - A, so M A^-1 = A^-1 - I and V = I + (A^-1 - I) / w.
-        for i in range(6):
-            acc = 0.0
-            for j in range(6):
-                a_ij = 0.5 * (A_inv[i, j] + A_inv[j, i])
-                acc += a_ij * residual[p, j]
-                V[i, j] = (1.0 if i == j else 0.0) + (a_ij - (1.0 if i == j else 0.0)) / w
-            e[i] = acc
-        upper_cholesky(V, U)
-        cholesky_solve(U, e, scratch, y)
+                M[i, j] = M[j, i] = w * acc
+        for i in range(k):
+            for j in range(i + 1):
+                acc = 0.0
+                for m in range(k):
+                    acc += M[i, m] * M[m, j]
+                K[i, j] = K[j, i] = ((w if i == j else 0.0) + (1.0 - 2.0 * w) * M[i, j]
+                                     - (1.0 - w) * acc)
+        upper_cholesky(K, U, k)
+        cholesky_solve(U, residual[p], scratch, y, k)
         acc = 0.0
-        for i in range(6):
-            acc += e[i] * y[i]
-        out[p] = np.sqrt(max(acc, 0.0))
+        for i in range(k):
+            acc += residual[p, i] * y[i]
+        out[p] = np.sqrt(max(w * acc, 0.0))
 
 
 def predictive_norm(meas: Measurements, residual: np.ndarray, weights: np.ndarray,
@@ -84,6 +77,7 @@ def predictive_norm(meas: Measurements, residual: np.ndarray, weights: np.ndarra
     """
     out = np.empty(meas.index.size)
     _predictive_norms(np.ascontiguousarray(meas.W), np.ascontiguousarray(cov), meas.index,
+                      np.ascontiguousarray(meas.rows, dtype=np.int64),
                       np.ascontiguousarray(weights, dtype=float),
                       np.ascontiguousarray(residual, dtype=float), out)
     return out

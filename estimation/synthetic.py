@@ -14,6 +14,7 @@ of that frame, and ``dx`` / ``cov`` are given in it (``R_wobj_train``).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,6 +103,23 @@ def make_layout(n_points: int, n_features: int = 3, length: float = 0.8,
                   deviation_sigma=np.repeat(np.asarray(deviation_sigma, dtype=float), 3),
                   correlation_length=correlation_length,
                   R_wobj_train=np.concatenate(frames), kernel_chol=chol)
+
+
+def random_dofs(layout: Layout, rng: np.random.Generator,
+                noise_sigma: tuple[float, float] = (1e-4, 1e-3),
+                noise_correlation: float = 0.3) -> Layout:
+    """``layout`` with 1 to 6 trained DOFs per point, drawn at random (each count equally
+    likely, at least one point of each): points of real cells train different DOFs. Noise
+    blocks as in :func:`make_layout`."""
+    n = layout.p_wobj.shape[0]
+    counts = rng.permutation(np.resize(np.arange(1, 7), n))
+    mask = np.zeros((n, 6), dtype=bool)
+    for i, k in enumerate(counts):
+        mask[i, rng.choice(6, k, replace=False)] = True
+    sig = np.where(np.arange(6) < 3, noise_sigma[0], noise_sigma[1])
+    full = np.outer(sig, sig) * np.where(np.eye(6, dtype=bool), 1.0, noise_correlation)
+    cov = np.where(mask[:, :, None] & mask[:, None, :], full, 0.0)
+    return dataclasses.replace(layout, dof_mask=mask, cov=cov)
 
 
 @dataclass(frozen=True)

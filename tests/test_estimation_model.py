@@ -6,10 +6,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from estimation import EstimationProblem
-from estimation.model import pose_correction, pose_correction_jacobian, theta_from_pose
+from estimation.model import (
+    evaluate,
+    linearise_measurements,
+    linearise_pose,
+    pose_correction,
+    pose_correction_jacobian,
+    theta_from_pose,
+    whiten_measurements,
+)
 from estimation.prior import bridge, build_chain, chain_rows, ou_correlation
 from estimation.robust import robust_weights
-from estimation.synthetic import make_layout
+from estimation.synthetic import make_layout, random_dofs, sample
 from pathcorr.geometry import apply_correction, correction_pose, make_pose
 
 small = st.floats(-0.3, 0.3, allow_nan=False)
@@ -124,3 +132,33 @@ def test_robust_weight_is_the_loss_derivative_over_r(loss):
     derivative = (rho(r + h) - rho(r - h)) / (2 * h)
     np.testing.assert_allclose(robust_weights(r, loss, k), derivative / r, rtol=1e-6)
     assert np.all(robust_weights(r, "none", k) == 1.0)
+
+
+def test_linearised_rows_and_evaluation_follow_their_formulas():
+    """The compiled linearisation and evaluation against the formulas in plain numpy."""
+    rng = np.random.default_rng(4)
+    layout = random_dofs(make_layout(30, rotations=True, training_frames=True), rng)
+    problem, _ = sample(rng, layout)
+    meas = whiten_measurements(problem)
+    i, W, z = meas.index, meas.W, meas.z
+    theta0 = np.r_[1e-3, -2e-3, 5e-4, 0.01, -0.02, 0.015]
+    pose = linearise_pose(theta0, problem.p_wobj)
+    weights = rng.uniform(0.1, 1.0, i.size)
+    lin = linearise_measurements(meas, pose, weights)
+    s = np.sqrt(weights)[:, None, None]
+    C, c = pose_correction_jacobian(theta0, problem.p_wobj)[i], pose_correction(theta0, problem.p_wobj)[i]
+    np.testing.assert_allclose(lin.A_T, s * W @ C, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(lin.A_d, s * W, rtol=1e-12, atol=0.0)
+    np.testing.assert_allclose(lin.b, s[:, :, 0] * (z - np.einsum("mij,mj->mi", W, c - C @ theta0)),
+                               rtol=1e-12, atol=1e-9)
+    theta = theta0 + np.r_[2e-4, 1e-4, -3e-4, 4e-3, -2e-3, 1e-3]
+    deviations = rng.normal(size=(30, 6)) * 1e-4
+    at = evaluate(meas, pose, theta, deviations, problem.p_wobj)
+    c1 = pose_correction(theta, problem.p_wobj)
+    np.testing.assert_allclose(at.c, c1, rtol=0.0, atol=1e-15)
+    np.testing.assert_allclose(at.corrections, c1 + deviations, rtol=0.0, atol=1e-15)
+    np.testing.assert_allclose(at.residual, np.einsum("mij,mj->mi", W, (c1 + deviations)[i]) - z,
+                               rtol=1e-12, atol=1e-9)
+    error = np.einsum("mij,mj->mi", W, c1[i] - c - C @ (theta - theta0))
+    assert at.mismatch > 0.0
+    np.testing.assert_allclose(at.mismatch, np.abs(error).max(), rtol=1e-9)

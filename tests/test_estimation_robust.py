@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 
 from estimation import EstimationSettings, estimate
+from estimation.estimate import OUTLIER_WEIGHT
 from estimation.model import whiten_measurements
-from estimation.synthetic import make_layout, sample
+from estimation.predictive import predictive_norm
+from estimation.synthetic import make_layout, random_dofs, sample
 
 DRAWS = 30
 
@@ -58,15 +60,18 @@ def test_without_robust_loss_outliers_do_spoil_the_rest(runs):
     assert corrupted > 1.5 * clean
 
 
-def test_outlier_statistic_is_the_leave_one_out_residual():
+@pytest.mark.parametrize("dofs", ["three", "one-to-six"])
+def test_outlier_statistic_is_the_leave_one_out_residual(dofs):
     """The predictive norm of a point equals its residual against the estimate made without
     it, in the metric of that prediction's covariance plus the measurement noise."""
     rng = np.random.default_rng(5)
-    problem, _ = sample(rng, make_layout(40, rotations=True))
+    layout = make_layout(40, rotations=True)
+    problem, _ = sample(rng, layout if dofs == "three" else random_dofs(layout, rng))
     settings = EstimationSettings(robust="none")
     full = estimate(problem, settings)
     meas = whiten_measurements(problem)
-    for m in rng.choice(meas.index.size, 6, replace=False):
+    assert dofs == "three" or set(meas.rows.tolist()) == set(range(1, 7))
+    for m in rng.choice(meas.index.size, 12, replace=False):
         i = int(meas.index[m])
         without = estimate(dataclasses.replace(problem, valid=problem.valid & (np.arange(40) != i)),
                            settings)
@@ -75,3 +80,24 @@ def test_outlier_statistic_is_the_leave_one_out_residual():
         V = np.eye(meas.rows[m]) + W @ without.cov[i] @ W.T
         np.testing.assert_allclose(full.whitened_residual[i], np.sqrt(e @ np.linalg.solve(V, e)),
                                    rtol=1e-4)
+
+
+def test_predictive_norm_with_weights_equals_its_definition():
+    """The compiled norm (one Cholesky of ``K``) against the definition of the module
+    docstring (``e = A^-1 r``, ``V = I + (A^-1 - I) / w``, ``sqrt(e^T V^-1 e)``), weights in
+    (0, 1] down to the outlier weight."""
+    rng = np.random.default_rng(8)
+    layout = random_dofs(make_layout(40, rotations=True), rng)
+    problem, _ = sample(rng, layout)
+    est = estimate(problem, EstimationSettings(robust="none"))
+    meas = whiten_measurements(problem)
+    weights = rng.choice([1.0, 0.7, 0.2, 1e-3, OUTLIER_WEIGHT], meas.index.size)
+    residual = rng.normal(size=(meas.index.size, 6)) * (np.arange(6) < meas.rows[:, None])
+    got = predictive_norm(meas, residual, weights, est.cov)
+    for m in range(meas.index.size):
+        k, w = meas.rows[m], weights[m]
+        W = meas.W[m, :k]
+        A = np.eye(k) - w * W @ est.cov[meas.index[m]] @ W.T
+        e = np.linalg.solve(A, residual[m, :k])
+        V = np.eye(k) + (np.linalg.inv(A) - np.eye(k)) / w
+        np.testing.assert_allclose(got[m], np.sqrt(e @ np.linalg.solve(V, e)), rtol=1e-6)

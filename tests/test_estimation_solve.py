@@ -9,11 +9,17 @@ import pytest
 from estimation import EstimationProblem, EstimationSettings, bound, estimate, prepare_prior
 from estimation import graph as gtsam_graph
 from estimation.baseline import sparse_step
+from estimation.bayes_net import information_solve
 from estimation.bound import dense_information
-from estimation.marginals import information_solve, joint_blocks, square_root_blocks
-from estimation.model import linearise_measurements, linearise_pose, whiten_measurements
+from estimation.marginals import correction_covariance, posterior_covariances
+from estimation.model import (
+    linearise_measurements,
+    linearise_pose,
+    pose_correction_jacobian,
+    whiten_measurements,
+)
 from estimation.prior import build_chain
-from estimation.synthetic import make_layout, sample
+from estimation.synthetic import make_layout, random_dofs, sample
 from pathcorr.errors import EstimationError
 from pathcorr.geometry import correction_pose
 
@@ -27,10 +33,12 @@ def close(a, b, rel=1e-9):
     assert np.abs(a - b).max() <= rel * scale, np.abs(a - b).max() / scale
 
 
-@pytest.fixture(scope="module", params=[False, True], ids=["wobj-axes", "training-frames"])
+@pytest.fixture(scope="module", params=["wobj-axes", "training-frames", "one-to-six-dofs"])
 def run(request):
     layout = make_layout(45, rotations=True, correlation_length=0.2,
-                         training_frames=request.param)
+                         training_frames=request.param == "training-frames")
+    if request.param == "one-to-six-dofs":
+        layout = random_dofs(layout, np.random.default_rng(12))
     valid = np.ones(45, dtype=bool)
     valid[[4, 20, 21, 44]] = False
     return sample(np.random.default_rng(11), layout, theta=BIG_POSE, valid=valid)
@@ -87,21 +95,23 @@ def _factorised(problem):
     chain = build_chain(problem)
     meas = whiten_measurements(problem)
     lin = linearise_measurements(meas, linearise_pose(np.zeros(6), problem.p_wobj), np.ones(meas.index.size))
+    groups = gtsam_graph.factor_groups(meas, chain)
     linear = gtsam_graph.assemble(
         gtsam_graph.prior_graph(problem, chain),
-        gtsam_graph.measurement_factors(meas, lin, chain, n, np.arange(meas.index.size)))
+        gtsam_graph.measurement_factors(meas, lin, chain, n, groups, np.arange(groups.first.size)))
     return linear, chain, gtsam_graph.solve(linear, chain, gtsam_graph.elimination_ordering(n),
                                             gtsam.VariableIndex(linear))
 
 
 def test_block_substitution_equals_gtsam_back_substitution(run):
-    """``H^-1 v`` on the Bayes net's blocks against GTSAM's own two back-substitutions."""
+    """``H^-1 v`` and the solution on the Bayes net's blocks against GTSAM's own
+    back-substitutions."""
     problem, _ = run
     n = problem.n_points
     _, chain, solution = _factorised(problem)
     rng = np.random.default_rng(2)
     v_theta, v_dev = rng.normal(size=6), rng.normal(size=(n, 6))
-    got_theta, got_dev = information_solve(square_root_blocks(solution.bayes_net, n), chain, v_theta, v_dev)
+    got_theta, got_dev = information_solve(solution.blocks, chain, v_theta, v_dev)
     v = gtsam.VectorValues()
     for point in range(n):
         v.insert(int(chain.key[point]), v_dev[point])
@@ -109,13 +119,20 @@ def test_block_substitution_equals_gtsam_back_substitution(run):
     x = solution.bayes_net.backSubstitute(solution.bayes_net.backSubstituteTranspose(v))
     close(got_theta, x.at(n), rel=1e-12)
     close(got_dev, np.stack([x.at(int(chain.key[point])) for point in range(n)]), rel=1e-12)
+    # The solution itself: the blocks' back-substitution against GTSAM's optimize.
+    x = solution.bayes_net.optimize()
+    close(solution.theta, x.at(n), rel=1e-12)
+    close(solution.deviations, np.stack([x.at(int(chain.key[point])) for point in range(n)]),
+          rel=1e-12)
 
 
 def test_selected_inverse_equals_gtsam_marginals(run):
     problem, _ = run
     n = problem.n_points
     linear, chain, solution = _factorised(problem)
-    joint = joint_blocks(square_root_blocks(solution.bayes_net, n), chain)
+    C = pose_correction_jacobian(solution.theta, problem.p_wobj)
+    joint, cov = posterior_covariances(solution.blocks, chain, C)
+    close(cov, correction_covariance(C, joint.T, joint.dT, joint.dd), rel=1e-12)
     marginals = gtsam.Marginals(linear, solution.bayes_net.optimize())
     close(joint.T, marginals.marginalCovariance(n))
     for i in (0, 4, 17, 44):
@@ -200,3 +217,38 @@ def test_training_frame_axes_are_only_a_change_of_axes():
     a, b = estimate(in_wobj, EXACT), estimate(in_frames, EXACT)
     close(b.corrections, a.corrections)
     close(b.cov, a.cov)
+
+
+def greedy_pairs(chain, measured_points):
+    """Pairs of measured neighbours by a plain walk along the chain (the test's oracle)."""
+    measured = set(measured_points.tolist())
+    pairs, taken = [], set()
+    for k in range(chain.order.size - 1):
+        i, j = int(chain.order[k]), int(chain.order[k + 1])
+        if (i in measured and j in measured and chain.next_point[i] == j
+                and i not in taken and j not in taken):
+            pairs.append((i, j))
+            taken.update((i, j))
+    return pairs, measured - taken
+
+
+@pytest.mark.parametrize("failed", [[], [4, 20, 21, 44], [0, 1, 2, 3, 15, 16, 30, 31, 32]])
+def test_factor_groups_pair_measured_neighbours_once(failed):
+    layout = make_layout(45, rotations=True, correlation_length=0.2)
+    valid = np.ones(45, dtype=bool)
+    valid[failed] = False
+    problem, _ = sample(np.random.default_rng(3), layout, valid=valid)
+    chain = build_chain(problem)
+    meas = whiten_measurements(problem)
+    groups = gtsam_graph.factor_groups(meas, chain)
+    pairs, singles = greedy_pairs(chain, meas.index)
+    got_pairs = [(int(meas.index[a]), int(meas.index[b]))
+                 for a, b in zip(groups.first, groups.second, strict=True) if b >= 0]
+    got_singles = {int(meas.index[a]) for a, b in zip(groups.first, groups.second, strict=True)
+                   if b < 0}
+    assert sorted(got_pairs) == sorted(pairs) and got_singles == singles
+    # Every measured point is in exactly one group, and ``group`` says which.
+    members = np.r_[groups.first, groups.second[groups.second >= 0]]
+    assert np.array_equal(np.sort(members), np.arange(meas.index.size))
+    for g, (a, b) in enumerate(zip(groups.first, groups.second, strict=True)):
+        assert groups.group[a] == g and (b < 0 or groups.group[b] == g)
