@@ -4,7 +4,7 @@ Variables (GTSAM keys): the deviation ``d_i`` (6,) of the point at chain positio
 has key ``k`` (:attr:`Chain.key`), the pose correction vector ``theta`` (6,) has key ``N``.
 Both are plain 6-vectors in the project's ``[x, y, z, rx, ry, rz]`` / ``[t, r]`` order (no
 Pose3 tangent is involved). All factors are whitened :class:`gtsam.JacobianFactor` with unit
-noise:
+noise (the program-only ones then held as GTSAM ``HessianFactor``s, :func:`prior_graph`):
 
 * placement prior ``diag(1 / placement_sigma) theta = 0``;
 * stationary OU prior of the first point of each feature ``diag(1 / sigma) d = 0``;
@@ -46,17 +46,23 @@ _UNIT = {m: gtsam.noiseModel.Unit.Create(m) for m in range(1, 13)}
 
 
 def prior_graph(problem: EstimationProblem, chain: Chain) -> gtsam.GaussianFactorGraph:
-    """The factors that do not change between iterations: placement prior and OU chain."""
+    """The factors that do not change between iterations: placement prior and OU chain.
+
+    Built as whitened rows and held in GTSAM's information form (``HessianFactor``, converted
+    by GTSAM): its Cholesky elimination forms ``A^T A`` of every row factor it meets, so the
+    prior's are formed once per program instead of at every elimination.
+    """
     rows = chain_rows(problem, chain)
     zero = np.zeros(6)
+    factors = [gtsam.JacobianFactor(problem.n_points, np.diag(1.0 / problem.placement_sigma),
+                                    zero, _UNIT[6])]
+    factors += [gtsam.JacobianFactor(k, rows.A_first, zero, _UNIT[6]) for k in rows.first.tolist()]
+    factors += [gtsam.JacobianFactor(i, Ai, j, Aj, zero, _UNIT[6])
+                for i, Ai, j, Aj in zip(rows.src.tolist(), list(rows.A_src), rows.dst.tolist(),
+                                        list(rows.A_dst), strict=True)]
     graph = gtsam.GaussianFactorGraph()
-    graph.push_back(gtsam.JacobianFactor(problem.n_points,
-                                         np.diag(1.0 / problem.placement_sigma), zero, _UNIT[6]))
-    for k in rows.first.tolist():
-        graph.push_back(gtsam.JacobianFactor(k, rows.A_first, zero, _UNIT[6]))
-    for i, Ai, j, Aj in zip(rows.src.tolist(), list(rows.A_src), rows.dst.tolist(),
-                            list(rows.A_dst), strict=True):
-        graph.push_back(gtsam.JacobianFactor(i, Ai, j, Aj, zero, _UNIT[6]))
+    for factor in factors:
+        graph.push_back(gtsam.HessianFactor(factor))
     return graph
 
 
