@@ -286,6 +286,54 @@ def evaluate(meas: Measurements, pose: PoseLinearisation, theta: np.ndarray,
     return Evaluation(c=c, corrections=corrections, residual=residual, mismatch=float(mismatch))
 
 
+@numba.njit(cache=True)
+def _gradient_mismatch(W: np.ndarray, index: np.ndarray, p_wobj: np.ndarray, R: np.ndarray,
+                       J_left: np.ndarray, theta: np.ndarray, deviations: np.ndarray,
+                       residual: np.ndarray, weights: np.ndarray, A_T: np.ndarray,
+                       A_d: np.ndarray, b: np.ndarray, g_theta: np.ndarray,
+                       g_d: np.ndarray) -> None:
+    q = np.empty(3)
+    B = np.empty((3, 3))
+    r_true = np.empty(6)
+    r_lin = np.empty(6)
+    J = np.empty((6, 6))
+    g_theta[:] = 0.0
+    for m in range(index.size):
+        i = index[m]
+        s = np.sqrt(weights[m])
+        for r in range(6):
+            acc = -b[m, r]
+            for j in range(6):
+                acc += A_T[m, r, j] * theta[j] + A_d[m, r, j] * deviations[i, j]
+            r_lin[r] = acc
+            r_true[r] = s * residual[m, r]
+        # C = [[I, B], [0, I]] with B = -[R p]x J_l (pose_correction_jacobian), J = s W C.
+        for r in range(3):
+            acc = 0.0
+            for j in range(3):
+                acc += R[r, j] * p_wobj[i, j]
+            q[r] = acc
+        for j in range(3):
+            B[0, j] = q[2] * J_left[1, j] - q[1] * J_left[2, j]
+            B[1, j] = q[0] * J_left[2, j] - q[2] * J_left[0, j]
+            B[2, j] = q[1] * J_left[0, j] - q[0] * J_left[1, j]
+        for r in range(6):
+            for j in range(3):
+                J[r, j] = s * W[m, r, j]
+                acc = W[m, r, 3 + j]
+                for k in range(3):
+                    acc += W[m, r, k] * B[k, j]
+                J[r, 3 + j] = s * acc
+        for j in range(6):
+            acc_T = 0.0
+            acc_d = 0.0
+            for r in range(6):
+                acc_T += J[r, j] * r_true[r] - A_T[m, r, j] * r_lin[r]
+                acc_d += A_d[m, r, j] * (r_true[r] - r_lin[r])
+            g_theta[j] += acc_T
+            g_d[m, j] = acc_d
+
+
 def gradient_mismatch(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np.ndarray,
                       theta: np.ndarray, deviations: np.ndarray, residual: np.ndarray,
                       weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -293,14 +341,18 @@ def gradient_mismatch(meas: Measurements, lin: LinearisedMeasurements, p_wobj: n
     gradient of their linearisation ``lin`` (same weights): ``(g_theta (6,), g_d (M, 6))``.
     ``residual`` (M, 6) is :attr:`Evaluation.residual` at ``(theta, deviations)``.
 
-    Prior and chain rows are linear, so this is all that separates the exact least-squares
-    gradient from the one of the factorised linear problem.
+    With ``s = sqrt(w)``, ``r = s residual`` and ``r_lin = A_T theta + A_d d - b``:
+    ``g_theta = sum (s W C(theta))^T r - A_T^T r_lin``, ``g_d = A_d^T (r - r_lin)`` (numba,
+    one pass; ``C`` is :func:`pose_correction_jacobian`). Prior and chain rows are linear, so
+    this is all that separates the exact least-squares gradient from the one of the
+    factorised linear problem.
     """
-    p = p_wobj[meas.index]
-    d = deviations[meas.index]
-    s = np.sqrt(weights)[:, None]
-    r_true = residual * s
-    r_lin = lin.A_T @ theta + np.einsum("mij,mj->mi", lin.A_d, d) - lin.b
-    J_T = (meas.W @ pose_correction_jacobian(theta, p)) * s[:, :, None]
-    g_theta = np.einsum("mij,mi->j", J_T, r_true) - np.einsum("mij,mi->j", lin.A_T, r_lin)
-    return g_theta, np.einsum("mij,mi->mj", lin.A_d, r_true - r_lin)
+    theta = np.ascontiguousarray(theta, dtype=float)
+    g_theta, g_d = np.empty(6), np.empty((meas.index.size, 6))
+    _gradient_mismatch(meas.W, meas.index, np.ascontiguousarray(p_wobj, dtype=float),
+                       exp_so3(theta[3:]), gtsam.SO3.ExpmapDerivative(-theta[3:]), theta,
+                       np.ascontiguousarray(deviations, dtype=float),
+                       np.ascontiguousarray(residual, dtype=float),
+                       np.ascontiguousarray(weights, dtype=float), lin.A_T, lin.A_d, lin.b,
+                       g_theta, g_d)
+    return g_theta, g_d

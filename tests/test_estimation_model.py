@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from estimation import EstimationProblem
 from estimation.model import (
     evaluate,
+    gradient_mismatch,
     linearise_measurements,
     linearise_pose,
     pose_correction,
@@ -162,3 +163,37 @@ def test_linearised_rows_and_evaluation_follow_their_formulas():
     error = np.einsum("mij,mj->mi", W, c1[i] - c - C @ (theta - theta0))
     assert at.mismatch > 0.0
     np.testing.assert_allclose(at.mismatch, np.abs(error).max(), rtol=1e-9)
+
+
+def test_gradient_mismatch_is_the_difference_of_the_two_objectives_gradients():
+    """The compiled gradient mismatch against central differences of
+    ``1/2 sum w |W (c(theta) + d) - z|^2`` minus the same of the linearised rows."""
+    rng = np.random.default_rng(6)
+    layout = random_dofs(make_layout(24, rotations=True, training_frames=True), rng)
+    problem, _ = sample(rng, layout)
+    meas = whiten_measurements(problem)
+    theta0 = np.r_[1e-3, -2e-3, 5e-4, 0.01, -0.02, 0.015]
+    pose = linearise_pose(theta0, problem.p_wobj)
+    weights = rng.uniform(0.1, 1.0, meas.index.size)
+    lin = linearise_measurements(meas, pose, weights)
+    theta = theta0 + np.r_[2e-4, 1e-4, -3e-4, 4e-2, -2e-2, 1e-2]
+    deviations = rng.normal(size=(24, 6)) * 1e-4
+    i = meas.index
+
+    def objective(x):
+        th, d = x[:6], x[6:].reshape(-1, 6)
+        true = evaluate(meas, pose, th, d, problem.p_wobj)
+        r_true = true.residual * np.sqrt(weights)[:, None]
+        r_lin = lin.A_T @ th + np.einsum("mij,mj->mi", lin.A_d, d[i]) - lin.b
+        return 0.5 * (np.sum(r_true**2) - np.sum(r_lin**2))
+
+    x = np.r_[theta, deviations.ravel()]
+    h = np.r_[np.full(6, 1e-7), np.full(x.size - 6, 1e-5)]  # quadratic in d: exact for any h
+    fd = np.array([(objective(x + h[j] * e) - objective(x - h[j] * e)) / (2 * h[j])
+                   for j, e in enumerate(np.eye(x.size))])
+    at = evaluate(meas, pose, theta, deviations, problem.p_wobj)
+    g_theta, g_d = gradient_mismatch(meas, lin, problem.p_wobj, theta, deviations, at.residual,
+                                     weights)
+    np.testing.assert_allclose(g_theta, fd[:6], rtol=1e-5, atol=1e-6 * np.abs(fd[:6]).max())
+    np.testing.assert_allclose(g_d, fd[6:].reshape(-1, 6)[i], rtol=1e-5,
+                               atol=1e-6 * np.abs(fd[6:]).max())
