@@ -11,8 +11,9 @@ from 2 mm / 1 mrad) is solved repeatedly; medians are printed in ms:
 * ``build / solve / marg``: one Gauss-Newton step by hand: the graph (prior graph,
   linearised measurement factors), GTSAM's sequential elimination + back-substitution,
   and all marginals (Bayes net blocks, selected inversion, correction covariances);
-* ``gtsam.Marginals``: GTSAM's own route to the N + 1 marginals of the same graph, for
-  comparison (no neighbour-pair blocks);
+* ``gtsam.Marginals``: GTSAM's own route to the marginals of all variables of the same graph
+  (two points each, :mod:`estimation.keys`, and the pose), for comparison (no neighbour
+  blocks between variables, no pose cross blocks);
 * ``estimate none``: the full :func:`estimation.estimate`, linear-Gaussian, from scratch
   (GTSAM calls in brackets); ``prepared none / huber``: the same with the program-only
   prior graph built beforehand (:func:`estimation.prepare_prior`), as for repeated runs
@@ -39,6 +40,8 @@ from benchmarks.native import native_seconds
 from estimation import EstimationSettings, estimate, prepare_prior
 from estimation import graph as gtsam_graph
 from estimation.baseline import sparse_step
+from estimation.factors import factor_groups, measurement_factors
+from estimation.keys import pose_key
 from estimation.marginals import posterior_covariances
 from estimation.model import (
     linearise_measurements,
@@ -78,10 +81,10 @@ def bench(n: int, repeats: int, rng: np.random.Generator) -> dict[str, float | s
         meas = whiten_measurements(problem)
         lin = linearise_measurements(meas, linearise_pose(np.zeros(6), problem.p_wobj),
                                      np.ones(everyone.size))
-        groups = gtsam_graph.factor_groups(meas, chain)
+        groups = factor_groups(meas, chain)
         linear = gtsam_graph.assemble(gtsam_graph.prior_graph(problem, chain),
-                                      gtsam_graph.measurement_factors(
-                                          meas, lin, chain, n, groups, np.arange(groups.first.size)))
+                                      measurement_factors(meas, lin, groups, n,
+                                                          np.arange(groups.size)))
         return linear, gtsam.VariableIndex(linear)
 
     linear, index = build()
@@ -93,7 +96,7 @@ def bench(n: int, repeats: int, rng: np.random.Generator) -> dict[str, float | s
 
     def gtsam_marginals():
         m = gtsam.Marginals(linear, solution.bayes_net.optimize())
-        return [m.marginalCovariance(k) for k in range(n + 1)]
+        return [m.marginalCovariance(k) for k in range(pose_key(n) + 1)]
 
     prior = prepare_prior(problem)
     weights = np.ones(everyone.size)

@@ -41,10 +41,10 @@ def sparse_step(problem: EstimationProblem, chain: Chain, meas: Measurements,
     row = 6 + 6 * rows.first.size
     parts += [_blocks(row, rows.src, rows.A_src), _blocks(row, rows.dst, rows.A_dst)]
     row += 6 * rows.src.size
-    keys = chain.key[meas.index]
+    keys = chain.position[meas.index]
     parts += [_blocks(row, np.full(m, n), lin.A_T), _blocks(row, keys, lin.A_d)]
     r, c, v = (np.concatenate(x) for x in zip(*parts, strict=True))
     A = sp.csr_matrix((v, (r, c)), shape=(row + 6 * m, 6 * (n + 1)))
     b = np.concatenate([np.zeros(row), lin.b.ravel()])
     x = spsolve((A.T @ A).tocsc(), A.T @ b)
-    return x[6 * n:], x[:6 * n].reshape(n, 6)[chain.key]
+    return x[6 * n:], x[:6 * n].reshape(n, 6)[chain.position]

@@ -118,7 +118,7 @@ def _information_solve(R: np.ndarray, S_next: np.ndarray, S_T: np.ndarray, v: np
 def _point_order(x: np.ndarray, chain: Chain) -> tuple[np.ndarray, np.ndarray]:
     """``(theta (6,), deviations (N, 6) in point order)`` of a chain-position vector x."""
     n = chain.order.size
-    return x[n], x[:n][chain.key]
+    return x[n], x[:n][chain.position]
 
 
 def back_substitute(blocks: SquareRootBlocks, chain: Chain) -> tuple[np.ndarray, np.ndarray]:
@@ -138,7 +138,7 @@ def information_solve(blocks: SquareRootBlocks, chain: Chain, v_theta: np.ndarra
     """
     n = chain.order.size
     v = np.empty((n + 1, 6))
-    v[chain.key] = v_deviations
+    v[chain.position] = v_deviations
     v[n] = v_theta
     x = np.empty((n + 1, 6))
     _information_solve(blocks.R, blocks.S_next, blocks.S_T, v, x)

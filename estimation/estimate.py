@@ -17,6 +17,7 @@ import numpy as np
 
 from . import graph
 from .bayes_net import information_solve
+from .factors import measurement_factors
 from .marginals import JointBlocks, posterior_covariances
 from .model import (
     LinearisedMeasurements,
@@ -159,7 +160,7 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
     weights = np.ones(meas.index.size)
     lin = linearise_measurements(meas, pose, weights)
     groups = prior.factor_groups(meas)
-    factors = graph.measurement_factors(meas, lin, chain, n, groups, np.arange(groups.first.size))
+    factors = measurement_factors(meas, lin, groups, n, np.arange(groups.size))
     linear = graph.assemble(prior.graph, factors)
     variable_index = prior.variable_index(linear, meas.index)
     solution = graph.solve(linear, chain, ordering, variable_index)
@@ -215,7 +216,7 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
             changed = reweight
         lin = linearise_measurements(meas, pose, weights)
         changed = np.unique(groups.group[changed])
-        rebuilt = graph.measurement_factors(meas, lin, chain, n, groups, changed)
+        rebuilt = measurement_factors(meas, lin, groups, n, changed)
         for slot, factor in zip(changed.tolist(), rebuilt, strict=True):
             factors[slot] = factor
         solution = graph.solve(graph.assemble(prior.graph, factors), chain, ordering,

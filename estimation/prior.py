@@ -34,14 +34,15 @@ class Chain:
 
     Attributes:
         order: (N,) point indices sorted by (feature, arclength); position in this array is
-            the point's elimination position and GTSAM key.
-        key: (N,) GTSAM key of each point (inverse of ``order``).
+            the point's chain position (its elimination position; GTSAM variable
+            ``position // 2``, :mod:`estimation.graph`).
+        position: (N,) chain position of each point (inverse of ``order``).
         next_point: (N,) index of the next point on the same feature, -1 for the last.
         link_a: (N,) ``a = exp(-ds / L)`` to the next point, 0 where there is none.
     """
 
     order: np.ndarray
-    key: np.ndarray
+    position: np.ndarray
     next_point: np.ndarray
     link_a: np.ndarray
 
@@ -56,8 +57,8 @@ class Chain:
 def build_chain(problem: EstimationProblem) -> Chain:
     """Sort the points along their features and compute the OU link coefficients."""
     order = np.lexsort((problem.arclength, problem.feature))
-    key = np.empty_like(order)
-    key[order] = np.arange(order.size)
+    position = np.empty_like(order)
+    position[order] = np.arange(order.size)
     linked = np.diff(problem.feature[order]) == 0
     next_point = np.full(order.size, -1, dtype=np.int64)
     next_point[order[:-1][linked]] = order[1:][linked]
@@ -65,7 +66,7 @@ def build_chain(problem: EstimationProblem) -> Chain:
     length = problem.length_of(problem.feature[order[:-1]])
     link_a = np.zeros(order.size)
     link_a[order[:-1][linked]] = np.exp(-ds[linked] / length[linked])
-    return Chain(order=order, key=key, next_point=next_point, link_a=link_a)
+    return Chain(order=order, position=position, next_point=next_point, link_a=link_a)
 
 
 @dataclass(frozen=True)
@@ -119,12 +120,12 @@ def bridge(problem: EstimationProblem, chain: Chain, feature: np.ndarray,
 
 @dataclass(frozen=True)
 class ChainRows:
-    """Whitened rows of the chain prior, in GTSAM keys (chain positions), zero right-hand side.
+    """Whitened rows of the chain prior, in chain positions, zero right-hand side.
 
     Attributes:
-        first: (F,) keys of the first point of each feature, rows ``A_first d = 0``.
+        first: (F,) positions of the first point of each feature, rows ``A_first d = 0``.
         A_first: (6, 6) ``diag(1 / sigma)``.
-        src, dst: (L,) keys of each link's point and of the next point on its feature.
+        src, dst: (L,) positions of each link's point and of the next point on its feature.
         A_src, A_dst: (L, 6, 6) link rows ``A_src d_src + A_dst d_dst = 0``:
             ``diag(1 / (sigma sqrt(1 - a^2))) (d_dst - a d_src)``.
     """
@@ -143,6 +144,6 @@ def chain_rows(problem: EstimationProblem, chain: Chain) -> ChainRows:
     src = np.flatnonzero(chain.next_point >= 0)
     a = chain.link_a[src]
     A_dst = (1.0 / (sigma[None, :] * np.sqrt(1.0 - a**2)[:, None]))[:, :, None] * np.eye(6)
-    return ChainRows(first=chain.key[chain.first], A_first=np.diag(1.0 / sigma),
-                     src=chain.key[src], dst=chain.key[chain.next_point[src]],
+    return ChainRows(first=chain.position[chain.first], A_first=np.diag(1.0 / sigma),
+                     src=chain.position[src], dst=chain.position[chain.next_point[src]],
                      A_src=-a[:, None, None] * A_dst, A_dst=A_dst)

@@ -11,6 +11,8 @@ from estimation import graph as gtsam_graph
 from estimation.baseline import sparse_step
 from estimation.bayes_net import information_solve
 from estimation.bound import dense_information
+from estimation.factors import factor_groups, measurement_factors
+from estimation.keys import pose_key, variable_of
 from estimation.marginals import correction_covariance, posterior_covariances
 from estimation.model import (
     linearise_measurements,
@@ -95,12 +97,38 @@ def _factorised(problem):
     chain = build_chain(problem)
     meas = whiten_measurements(problem)
     lin = linearise_measurements(meas, linearise_pose(np.zeros(6), problem.p_wobj), np.ones(meas.index.size))
-    groups = gtsam_graph.factor_groups(meas, chain)
-    linear = gtsam_graph.assemble(
-        gtsam_graph.prior_graph(problem, chain),
-        gtsam_graph.measurement_factors(meas, lin, chain, n, groups, np.arange(groups.first.size)))
+    groups = factor_groups(meas, chain)
+    linear = gtsam_graph.assemble(gtsam_graph.prior_graph(problem, chain),
+                                  measurement_factors(meas, lin, groups, n, np.arange(groups.size)))
     return linear, chain, gtsam_graph.solve(linear, chain, gtsam_graph.elimination_ordering(n),
                                             gtsam.VariableIndex(linear))
+
+
+def values(theta, deviations, chain):
+    """A GTSAM ``VectorValues`` of ``theta`` and point-order ``deviations`` (estimation.keys)."""
+    n = chain.order.size
+    by_position = deviations[chain.order]
+    out = gtsam.VectorValues()
+    for key in range(pose_key(n)):
+        out.insert(key, by_position[2 * key:2 * key + 2].ravel())
+    out.insert(pose_key(n), theta)
+    return out
+
+
+def from_values(x, chain):
+    """``(theta, deviations in point order)`` of a GTSAM ``VectorValues`` (estimation.keys)."""
+    n = chain.order.size
+    by_position = np.concatenate([x.at(key) for key in range(pose_key(n))]).reshape(n, 6)
+    return x.at(pose_key(n)), by_position[chain.position]
+
+
+def position_block(joint, p, q, n):
+    """The 6x6 block of chain positions (or the pose, position ``n``) ``p``, ``q`` of a GTSAM
+    joint marginal."""
+    def key_and_offset(position):
+        return (pose_key(n), 0) if position == n else (variable_of(position), 6 * (position % 2))
+    (kp, op), (kq, oq) = key_and_offset(p), key_and_offset(q)
+    return joint.at(kp, kq)[op:op + 6, oq:oq + 6]
 
 
 def test_block_substitution_equals_gtsam_back_substitution(run):
@@ -112,18 +140,15 @@ def test_block_substitution_equals_gtsam_back_substitution(run):
     rng = np.random.default_rng(2)
     v_theta, v_dev = rng.normal(size=6), rng.normal(size=(n, 6))
     got_theta, got_dev = information_solve(solution.blocks, chain, v_theta, v_dev)
-    v = gtsam.VectorValues()
-    for point in range(n):
-        v.insert(int(chain.key[point]), v_dev[point])
-    v.insert(n, v_theta)
-    x = solution.bayes_net.backSubstitute(solution.bayes_net.backSubstituteTranspose(v))
-    close(got_theta, x.at(n), rel=1e-12)
-    close(got_dev, np.stack([x.at(int(chain.key[point])) for point in range(n)]), rel=1e-12)
+    bayes_net = solution.bayes_net
+    x_theta, x_dev = from_values(bayes_net.backSubstitute(bayes_net.backSubstituteTranspose(
+        values(v_theta, v_dev, chain))), chain)
+    close(got_theta, x_theta, rel=1e-12)
+    close(got_dev, x_dev, rel=1e-12)
     # The solution itself: the blocks' back-substitution against GTSAM's optimize.
-    x = solution.bayes_net.optimize()
-    close(solution.theta, x.at(n), rel=1e-12)
-    close(solution.deviations, np.stack([x.at(int(chain.key[point])) for point in range(n)]),
-          rel=1e-12)
+    x_theta, x_dev = from_values(bayes_net.optimize(), chain)
+    close(solution.theta, x_theta, rel=1e-12)
+    close(solution.deviations, x_dev, rel=1e-12)
 
 
 def test_selected_inverse_equals_gtsam_marginals(run):
@@ -134,15 +159,16 @@ def test_selected_inverse_equals_gtsam_marginals(run):
     joint, cov = posterior_covariances(solution.blocks, chain, C)
     close(cov, correction_covariance(C, joint.T, joint.dT, joint.dd), rel=1e-12)
     marginals = gtsam.Marginals(linear, solution.bayes_net.optimize())
-    close(joint.T, marginals.marginalCovariance(n))
+    close(joint.T, marginals.marginalCovariance(pose_key(n)))
     for i in (0, 4, 17, 44):
-        k = int(chain.key[i])
-        close(joint.dd[i], marginals.marginalCovariance(k))
+        k = int(chain.position[i])
+        keys = sorted({variable_of(k), variable_of(min(k + 1, n - 1)), pose_key(n)})
+        joint_gtsam = marginals.jointMarginalCovariance(gtsam.KeyVector(keys))
+        close(joint.dd[i], position_block(joint_gtsam, k, k, n))
         j = chain.next_point[i]
+        close(joint.dT[i], position_block(joint_gtsam, k, n, n))
         if j >= 0:
-            pair = marginals.jointMarginalCovariance(gtsam.KeyVector([k, k + 1, n]))
-            close(joint.d_next[i], pair.at(k, k + 1))
-            close(joint.dT[i], pair.at(k, n))
+            close(joint.d_next[i], position_block(joint_gtsam, k, k + 1, n))
 
 
 def rigid_run(theta, seed):
@@ -219,36 +245,24 @@ def test_training_frame_axes_are_only_a_change_of_axes():
     close(b.cov, a.cov)
 
 
-def greedy_pairs(chain, measured_points):
-    """Pairs of measured neighbours by a plain walk along the chain (the test's oracle)."""
-    measured = set(measured_points.tolist())
-    pairs, taken = [], set()
-    for k in range(chain.order.size - 1):
-        i, j = int(chain.order[k]), int(chain.order[k + 1])
-        if (i in measured and j in measured and chain.next_point[i] == j
-                and i not in taken and j not in taken):
-            pairs.append((i, j))
-            taken.update((i, j))
-    return pairs, measured - taken
-
-
 @pytest.mark.parametrize("failed", [[], [4, 20, 21, 44], [0, 1, 2, 3, 15, 16, 30, 31, 32]])
-def test_factor_groups_pair_measured_neighbours_once(failed):
+def test_factor_groups_are_the_measured_points_of_four_positions(failed):
     layout = make_layout(45, rotations=True, correlation_length=0.2)
     valid = np.ones(45, dtype=bool)
     valid[failed] = False
     problem, _ = sample(np.random.default_rng(3), layout, valid=valid)
     chain = build_chain(problem)
     meas = whiten_measurements(problem)
-    groups = gtsam_graph.factor_groups(meas, chain)
-    pairs, singles = greedy_pairs(chain, meas.index)
-    got_pairs = [(int(meas.index[a]), int(meas.index[b]))
-                 for a, b in zip(groups.first, groups.second, strict=True) if b >= 0]
-    got_singles = {int(meas.index[a]) for a, b in zip(groups.first, groups.second, strict=True)
-                   if b < 0}
-    assert sorted(got_pairs) == sorted(pairs) and got_singles == singles
-    # Every measured point is in exactly one group, and ``group`` says which.
-    members = np.r_[groups.first, groups.second[groups.second >= 0]]
-    assert np.array_equal(np.sort(members), np.arange(meas.index.size))
-    for g, (a, b) in enumerate(zip(groups.first, groups.second, strict=True)):
-        assert groups.group[a] == g and (b < 0 or groups.group[b] == g)
+    groups = factor_groups(meas, chain)
+    # The oracle: a plain walk over the blocks of four chain positions.
+    measured = set(meas.index.tolist())
+    expected = [[p for p in chain.order[4 * q:4 * q + 4].tolist() if p in measured]
+                for q in range(12)]
+    expected = [points for points in expected if points]
+    got = [meas.index[groups.members[groups.start[g]:groups.start[g + 1]]].tolist()
+           for g in range(groups.size)]
+    assert got == expected
+    for g, points in enumerate(got):
+        keys = sorted({int(chain.position[p]) // 2 for p in points})
+        assert groups.keys[g].tolist() == (keys if len(keys) == 2 else [keys[0], -1])
+        assert all(groups.group[np.flatnonzero(meas.index == p)[0]] == g for p in points)

@@ -1,0 +1,42 @@
+"""GTSAM's variables of the estimation: two chain positions per variable, the pose last.
+
+The deviations ``d`` (6,) of the points at chain positions ``2g`` and ``2g + 1``
+(:attr:`estimation.prior.Chain.position`) form GTSAM variable ``g`` (12,), ``[d_2g, d_2g+1]``;
+the last one holds a single position (6,) when N is odd. The pose correction vector
+``theta`` (6,) is the variable after them, :func:`pose_key`. Eliminating a variable of two
+positions is eliminating the two in order (the same Cholesky factor), so the Bayes net's
+sparse Jacobian has the same layout as with one position per variable: position ``p`` in
+columns ``6p .. 6p + 5``, ``theta`` in ``6N .. 6N + 5`` (:mod:`estimation.bayes_net`); GTSAM
+only meets half as many variables and factors.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+UNIT = {m: gtsam.noiseModel.Unit.Create(m) for m in range(1, 25)}
+"""Unit noise models by dimension: every factor is whitened."""
+
+
+def variable_of(position: np.ndarray | int) -> np.ndarray | int:
+    """GTSAM variable of chain position(s) ``position``."""
+    return position // 2
+
+
+def pose_key(n_points: int) -> int:
+    """GTSAM variable of ``theta``: after the ``ceil(N / 2)`` deviation variables."""
+    return (n_points + 1) // 2
+
+
+def variable_dim(key: int, n_points: int) -> int:
+    """Dimension of deviation variable ``key`` (12, or 6 for a last single position)."""
+    return 12 if 2 * key + 1 < n_points else 6
+
+
+def embed(A: np.ndarray, position: int, n_points: int) -> np.ndarray:
+    """Rows ``A`` (r, 6) on the deviation of chain position ``position`` as rows (r, dim) on
+    its variable."""
+    out = np.zeros((A.shape[0], variable_dim(variable_of(position), n_points)))
+    out[:, 6 * (position % 2):6 * (position % 2) + 6] = A
+    return out
