@@ -42,13 +42,9 @@ from estimation import graph as gtsam_graph
 from estimation.baseline import sparse_step
 from estimation.factors import factor_groups, measurement_factors
 from estimation.keys import pose_key
+from estimation.linearised import linearise_measurements, linearise_pose
 from estimation.marginals import posterior_covariances
-from estimation.model import (
-    linearise_measurements,
-    linearise_pose,
-    pose_correction_jacobian,
-    whiten_measurements,
-)
+from estimation.model import pose_correction_jacobian, whiten_measurements
 from estimation.prior import build_chain
 from estimation.synthetic import make_layout, sample
 

@@ -13,7 +13,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
-from .model import Measurements, linearise_measurements, linearise_pose
+from .linearised import linearise_measurements, linearise_pose
+from .model import Measurements
 from .prior import Chain, chain_rows
 from .problem import EstimationProblem
 

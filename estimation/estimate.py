@@ -18,17 +18,15 @@ import numpy as np
 from . import graph
 from .bayes_net import information_solve
 from .factors import measurement_factors
-from .marginals import JointBlocks, posterior_covariances
-from .model import (
+from .linearised import (
     LinearisedMeasurements,
-    Measurements,
     evaluate,
     gradient_mismatch,
     linearise_measurements,
     linearise_pose,
-    pose_from_theta,
-    whiten_measurements,
 )
+from .marginals import JointBlocks, posterior_covariances
+from .model import Measurements, pose_from_theta, whiten_measurements
 from .predict import predict_corrections
 from .predictive import predictive_norm
 from .prior import Chain

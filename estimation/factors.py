@@ -17,7 +17,8 @@ import numba
 import numpy as np
 
 from .keys import UNIT, pose_key, variable_dim, variable_of
-from .model import LinearisedMeasurements, Measurements
+from .linearised import LinearisedMeasurements
+from .model import Measurements
 from .prior import Chain
 
 POSITIONS_PER_GROUP = 4

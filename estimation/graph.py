@@ -31,13 +31,8 @@ from pathcorr.errors import EstimationError
 from .bayes_net import SquareRootBlocks, back_substitute, square_root_blocks
 from .factors import FactorGroups, factor_groups
 from .keys import UNIT, embed, pose_key, variable_of
-from .model import (
-    Measurements,
-    PoseLinearisation,
-    Whitening,
-    linearise_pose,
-    whitening,
-)
+from .linearised import PoseLinearisation, linearise_pose
+from .model import Measurements, Whitening, whitening
 from .prior import Chain, build_chain, chain_rows
 from .problem import EstimationProblem
 

@@ -6,11 +6,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from estimation import EstimationProblem
-from estimation.model import (
+from estimation.linearised import (
     evaluate,
     gradient_mismatch,
     linearise_measurements,
     linearise_pose,
+)
+from estimation.model import (
     pose_correction,
     pose_correction_jacobian,
     theta_from_pose,

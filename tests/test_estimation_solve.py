@@ -13,13 +13,9 @@ from estimation.bayes_net import information_solve
 from estimation.bound import dense_information
 from estimation.factors import factor_groups, measurement_factors
 from estimation.keys import pose_key, variable_of
+from estimation.linearised import linearise_measurements, linearise_pose
 from estimation.marginals import correction_covariance, posterior_covariances
-from estimation.model import (
-    linearise_measurements,
-    linearise_pose,
-    pose_correction_jacobian,
-    whiten_measurements,
-)
+from estimation.model import pose_correction_jacobian, whiten_measurements
 from estimation.prior import build_chain
 from estimation.synthetic import make_layout, random_dofs, sample
 from pathcorr.errors import EstimationError
