@@ -71,8 +71,9 @@ def _stack(A_T: np.ndarray, A_d: np.ndarray, b: np.ndarray, rows: np.ndarray,
            position: np.ndarray, members: np.ndarray, start: np.ndarray, keys: np.ndarray,
            subset: np.ndarray, out_T: np.ndarray, out_1: np.ndarray, out_2: np.ndarray,
            out_b: np.ndarray, out_rows: np.ndarray) -> None:
-    """Stack the rows of each group of ``subset``: ``out_1`` / ``out_2`` (zeroed) get each
-    point's ``A_d`` at its 6 columns within the first / second variable."""
+    """Stack the rows of each group of ``subset``: ``out_1`` / ``out_2`` get each point's
+    ``A_d`` at its 6 columns within the first / second variable, zeros elsewhere (only the
+    ``out_rows`` rows of each slot are written)."""
     for slot in range(subset.size):
         g = subset[slot]
         top = 0
@@ -82,6 +83,8 @@ def _stack(A_T: np.ndarray, A_d: np.ndarray, b: np.ndarray, rows: np.ndarray,
             column = 6 * (p % 2)
             first = p // 2 == keys[g, 0]
             for r in range(rows[m]):
+                out_1[slot, top + r] = 0.0
+                out_2[slot, top + r] = 0.0
                 for j in range(6):
                     out_T[slot, top + r, j] = A_T[m, r, j]
                     if first:
@@ -100,20 +103,20 @@ def measurement_factors(meas: Measurements, lin: LinearisedMeasurements, groups:
     most = POSITIONS_PER_GROUP * 6
     shape = (subset.size, most)
     A_T, b = np.empty(shape + (6,)), np.empty(shape)
-    A_1, A_2 = np.zeros(shape + (12,)), np.zeros(shape + (12,))
+    A_1, A_2 = np.empty(shape + (12,)), np.empty(shape + (12,))
     rows = np.empty(subset.size, dtype=np.int64)
     _stack(lin.A_T, lin.A_d, lin.b, meas.rows, groups.position, groups.members, groups.start,
            groups.keys, subset, A_T, A_1, A_2, b, rows)
     key_T = pose_key(n_points)
+    keys = groups.keys[subset]
+    dims = variable_dim(keys, n_points)
     factors = []
-    for slot, (k1, k2) in enumerate(groups.keys[subset].tolist()):
-        r = int(rows[slot])
-        d1 = variable_dim(k1, n_points)
+    for slot, ((k1, k2), (d1, d2), r) in enumerate(zip(keys.tolist(), dims.tolist(),
+                                                        rows.tolist(), strict=True)):
         if k2 < 0:
             factors.append(gtsam.JacobianFactor(key_T, A_T[slot, :r], k1, A_1[slot, :r, :d1],
                                                 b[slot, :r], UNIT[r]))
         else:
-            factors.append(gtsam.JacobianFactor(
-                key_T, A_T[slot, :r], k1, A_1[slot, :r, :d1], k2,
-                A_2[slot, :r, :variable_dim(k2, n_points)], b[slot, :r], UNIT[r]))
+            factors.append(gtsam.JacobianFactor(key_T, A_T[slot, :r], k1, A_1[slot, :r, :d1],
+                                                k2, A_2[slot, :r, :d2], b[slot, :r], UNIT[r]))
     return factors

@@ -29,9 +29,9 @@ def pose_key(n_points: int) -> int:
     return (n_points + 1) // 2
 
 
-def variable_dim(key: int, n_points: int) -> int:
-    """Dimension of deviation variable ``key`` (12, or 6 for a last single position)."""
-    return 12 if 2 * key + 1 < n_points else 6
+def variable_dim(key: np.ndarray | int, n_points: int) -> np.ndarray | int:
+    """Dimension of deviation variable(s) ``key`` (12, or 6 for a last single position)."""
+    return np.where(2 * np.asarray(key) + 1 < n_points, 12, 6)
 
 
 def embed(A: np.ndarray, position: int, n_points: int) -> np.ndarray:
