@@ -30,7 +30,7 @@ from pathcorr.errors import EstimationError
 
 from .bayes_net import SquareRootBlocks, back_substitute, square_root_blocks
 from .factors import FactorGroups, factor_groups
-from .keys import UNIT, embed, pose_key, variable_of
+from .keys import UNIT, embed, pose_key, variable_dim, variable_of
 from .linearised import PoseLinearisation, linearise_pose
 from .model import Measurements, Whitening, whitening
 from .prior import Chain, build_chain, chain_rows
@@ -50,16 +50,19 @@ def prior_graph(problem: EstimationProblem, chain: Chain) -> gtsam.GaussianFacto
     zero = np.zeros(6)
     factors = [gtsam.JacobianFactor(pose_key(n), np.diag(1.0 / problem.placement_sigma), zero,
                                     UNIT[6])]
-    factors += [gtsam.JacobianFactor(variable_of(k), embed(rows.A_first, k, n), zero, UNIT[6])
-                for k in rows.first.tolist()]
-    for i, Ai, j, Aj in zip(rows.src.tolist(), list(rows.A_src), rows.dst.tolist(),
-                            list(rows.A_dst), strict=True):
-        if variable_of(i) == variable_of(j):
-            factors.append(gtsam.JacobianFactor(variable_of(i), embed(Ai, i, n) + embed(Aj, j, n),
-                                                zero, UNIT[6]))
+    first = embed(np.broadcast_to(rows.A_first, (rows.first.size, 6, 6)), rows.first)
+    for k, A, d in zip(variable_of(rows.first).tolist(), list(first),
+                       variable_dim(variable_of(rows.first), n).tolist(), strict=True):
+        factors.append(gtsam.JacobianFactor(k, A[:, :d], zero, UNIT[6]))
+    src, dst = embed(rows.A_src, rows.src), embed(rows.A_dst, rows.dst)
+    i, j = variable_of(rows.src), variable_of(rows.dst)
+    for ki, kj, Ai, Aj, di, dj in zip(i.tolist(), j.tolist(), list(src), list(dst),
+                                      variable_dim(i, n).tolist(), variable_dim(j, n).tolist(),
+                                      strict=True):
+        if ki == kj:
+            factors.append(gtsam.JacobianFactor(ki, (Ai + Aj)[:, :di], zero, UNIT[6]))
         else:
-            factors.append(gtsam.JacobianFactor(variable_of(i), embed(Ai, i, n), variable_of(j),
-                                                embed(Aj, j, n), zero, UNIT[6]))
+            factors.append(gtsam.JacobianFactor(ki, Ai[:, :di], kj, Aj[:, :dj], zero, UNIT[6]))
     graph = gtsam.GaussianFactorGraph()
     for factor in factors:
         graph.push_back(gtsam.HessianFactor(factor))

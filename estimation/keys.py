@@ -34,9 +34,12 @@ def variable_dim(key: np.ndarray | int, n_points: int) -> np.ndarray | int:
     return np.where(2 * np.asarray(key) + 1 < n_points, 12, 6)
 
 
-def embed(A: np.ndarray, position: int, n_points: int) -> np.ndarray:
-    """Rows ``A`` (r, 6) on the deviation of chain position ``position`` as rows (r, dim) on
-    its variable."""
-    out = np.zeros((A.shape[0], variable_dim(variable_of(position), n_points)))
-    out[:, 6 * (position % 2):6 * (position % 2) + 6] = A
+def embed(A: np.ndarray, position: np.ndarray) -> np.ndarray:
+    """Rows ``A`` (L, r, 6) on the deviations of the chain positions ``position`` (L,) as rows
+    (L, r, 12) on their variables (a last single-position variable uses the first 6 columns,
+    :func:`variable_dim`)."""
+    out = np.zeros(A.shape[:2] + (12,))
+    for offset in (0, 1):
+        sel = position % 2 == offset
+        out[sel, :, 6 * offset:6 * offset + 6] = A[sel]
     return out
