@@ -1,6 +1,7 @@
 """GTSAM's eliminated Bayes net as 6x6 blocks, and substitutions with them.
 
-The chain ordering (:mod:`estimation.graph`) makes every conditional ``d_k | d_{k+1}, theta``:
+The chain ordering (:mod:`estimation.graph`) makes the Bayes net, per chain position k
+(a GTSAM variable holds two of them, :mod:`estimation.keys`), ``d_k | d_{k+1}, theta``:
 
     R_k d_k + S_next_k d_{k+1} + S_T_k theta = rhs_k,        R_T theta = rhs_T
 
@@ -18,6 +19,8 @@ from dataclasses import dataclass
 import gtsam
 import numba
 import numpy as np
+
+from pathcorr.errors import EstimationError
 
 from .blocks6 import upper_solve, upper_transpose_solve
 from .prior import Chain
@@ -40,8 +43,10 @@ class SquareRootBlocks:
 
 @numba.njit(cache=True)
 def _scatter(rows: np.ndarray, cols: np.ndarray, values: np.ndarray, R: np.ndarray,
-             S_next: np.ndarray, S_T: np.ndarray, rhs: np.ndarray) -> None:
+             S_next: np.ndarray, S_T: np.ndarray, rhs: np.ndarray) -> int:
+    """Scatter the entries into the blocks; returns the number outside the chain structure."""
     n = S_T.shape[0]
+    stray = 0
     for e in range(rows.size):
         r = int(rows[e]) - 1
         c = int(cols[e]) - 1
@@ -54,14 +59,19 @@ def _scatter(rows: np.ndarray, cols: np.ndarray, values: np.ndarray, R: np.ndarr
             S_T[cond, r % 6, c % 6] = values[e]
         elif key == cond + 1:
             S_next[cond, r % 6, c % 6] = values[e]
+        else:
+            stray += 1
+    return stray
 
 
 def square_root_blocks(bayes_net: gtsam.GaussianBayesNet, n_points: int) -> SquareRootBlocks:
     """Read every conditional's blocks at once from the Bayes net's sparse Jacobian.
 
-    Conditional k has frontal key k and parents ``k + 1`` (same feature) and N (theta); the
-    last column is the right-hand side. GTSAM lists entries 1-based and leaves out those
-    below 1e-12 (they stay 0 here).
+    Rows and columns are per position (position k in rows and columns ``6k .. 6k + 5``,
+    theta in ``6N .. 6N + 5``, the right-hand side last, :mod:`estimation.keys`); the rows of
+    position k hold ``R_k`` and its parents ``k + 1`` (same feature) and theta. GTSAM lists
+    entries 1-based and leaves out those below 1e-12 (they stay 0 here; the blocks that a
+    factor across two variables or two features adds are exactly 0).
     """
     graph = gtsam.GaussianFactorGraph()
     graph.push_back(bayes_net)
@@ -70,7 +80,10 @@ def square_root_blocks(bayes_net: gtsam.GaussianBayesNet, n_points: int) -> Squa
     S_next = np.zeros((n_points, 6, 6))
     S_T = np.zeros((n_points, 6, 6))
     rhs = np.zeros((n_points + 1, 6))
-    _scatter(rows, cols, values, R, S_next, S_T, rhs)
+    stray = _scatter(rows, cols, values, R, S_next, S_T, rhs)
+    if stray:
+        raise EstimationError(f"GTSAM's Bayes net has {stray} entries outside the chain "
+                              "structure d_k | d_k+1, theta: the graph has fill-in")
     return SquareRootBlocks(R=R, S_next=S_next, S_T=S_T, rhs=rhs)
 
 

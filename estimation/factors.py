@@ -2,10 +2,10 @@
 
 Constructing a GTSAM factor from Python costs more than its rows, so the measured points are
 grouped: the points of the chain positions ``4q .. 4q + 3`` (the GTSAM variables ``2q`` and
-``2q + 1``, :mod:`estimation.keys`) share one factor on ``(theta, D_2q,
-D_2q+1)``, or on ``(theta, D)`` when they all lie in one variable. Eliminating ``D_2q`` has
-``D_2q+1`` and ``theta`` as parents anyway (the chain link, the pose), so a group adds no
-fill-in; between points of different features it adds only blocks that are exactly zero.
+``2q + 1``, :mod:`estimation.keys`) share one factor on ``(theta, D_2q, D_2q+1)``, or on
+``(theta, D)`` when they all lie in one variable. Eliminating ``D_2q`` has ``D_2q+1`` and
+``theta`` as parents anyway (the chain link, the pose), so a group adds no fill-in; between
+points of different features it adds only blocks that are exactly zero.
 """
 
 from __future__ import annotations

@@ -38,6 +38,7 @@ from .problem import EstimationProblem
 
 Kept = TypeVar("Kept")
 
+
 def prior_graph(problem: EstimationProblem, chain: Chain) -> gtsam.GaussianFactorGraph:
     """The factors that do not change between iterations: placement prior and OU chain.
 
@@ -90,9 +91,9 @@ class PriorGraph:
     OU chain, the GTSAM prior graph (placement prior, chain priors and links), the
     elimination ordering and the pose correction's linearisation at the nominal pose
     (``theta = 0``, where every run's first solve linearises). ``program`` holds the fields
-    it was built from. It also keeps the
-    whitening rows of the last run (:meth:`whitening`): a program measured with one training
-    has the same noise model run after run.
+    it was built from. It also keeps what the last run's measured points and noise model
+    fixed (whitening rows, factor groups, GTSAM's ``VariableIndex``): a program measured with
+    one training has them run after run.
     """
 
     chain: Chain

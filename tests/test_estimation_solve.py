@@ -12,7 +12,7 @@ from estimation.baseline import sparse_step
 from estimation.bayes_net import information_solve
 from estimation.bound import dense_information
 from estimation.factors import factor_groups, measurement_factors
-from estimation.keys import pose_key, variable_of
+from estimation.keys import pose_key, variable_dim, variable_of
 from estimation.linearised import linearise_measurements, linearise_pose
 from estimation.marginals import correction_covariance, posterior_covariances
 from estimation.model import pose_correction_jacobian, whiten_measurements
@@ -262,3 +262,18 @@ def test_factor_groups_are_the_measured_points_of_four_positions(failed):
         keys = sorted({int(chain.position[p]) // 2 for p in points})
         assert groups.keys[g].tolist() == (keys if len(keys) == 2 else [keys[0], -1])
         assert all(groups.group[np.flatnonzero(meas.index == p)[0]] == g for p in points)
+
+
+def test_fill_in_beyond_the_chain_is_refused(run):
+    """A factor that couples positions two apart breaks the chain structure the blocks rely
+    on: reading the Bayes net says so instead of dropping the entries."""
+    problem, _ = run
+    n = problem.n_points
+    linear, chain, _ = _factorised(problem)
+    # Positions 0 and 2 lie in variables 0 and 1: couple their first components.
+    A0, A1 = np.zeros((1, 12)), np.zeros((1, variable_dim(1, n)))
+    A0[0, 0], A1[0, 0] = 1.0, -1.0
+    linear.push_back(gtsam.JacobianFactor(0, A0, 1, A1, np.zeros(1), gtsam.noiseModel.Unit.Create(1)))
+    with pytest.raises(EstimationError, match="outside the chain structure"):
+        gtsam_graph.solve(linear, chain, gtsam_graph.elimination_ordering(n),
+                          gtsam.VariableIndex(linear))
