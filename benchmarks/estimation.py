@@ -24,6 +24,10 @@ from 2 mm / 1 mrad) is solved repeatedly; medians are printed in ms:
 * ``scipy``: build + ``spsolve`` of the normal equations of the same linearised problem,
   mean only (:mod:`estimation.baseline`): the floor; ``ratio`` = estimate none / scipy,
   ``ratio prep.`` = prepared none / scipy.
+
+For N = 500 a last line states the prepared figures against the target (<= 10 ms on one
+core) beside the floor of the same run: the machine's speed varies, the floor shows by how
+much.
 """
 
 from __future__ import annotations
@@ -47,6 +51,9 @@ from estimation.marginals import posterior_covariances
 from estimation.model import pose_correction_jacobian, whiten_measurements
 from estimation.prior import build_chain
 from estimation.synthetic import make_layout, sample
+
+TARGET_N, TARGET_MS = 500, 10.0
+"""The issue's speed target: build + solve + all marginals of N = 500 points."""
 
 
 def interleaved_ms(fns: dict[str, Callable[[], object]],
@@ -144,6 +151,10 @@ def main(argv: list[str] | None = None) -> None:
         row = bench(n, max(3, args.repeats if n <= 500 else args.repeats // 4), rng)
         print(" | ".join(f"{row[c]:>14.2f}" if isinstance(row[c], float) else f"{row[c]!s:>14}"
                          for c in columns))
+        if n == TARGET_N:
+            print(f"N = {n}, prior prepared: {row['back to back']:.2f} ms back to back, "
+                  f"{row['prepared none'].split()[0]} ms interleaved (target <= {TARGET_MS:g} ms "
+                  f"on one core); the scipy floor took {row['scipy']:.2f} ms in this run")
 
 
 if __name__ == "__main__":
