@@ -17,7 +17,8 @@ from pathcorr.interface import messages as m
 from pathcorr.interface.client import Client, NoReply, RequestFailed, TcpLink
 from pathcorr.interface.codec import HEADER_SIZE, decode, encode
 from pathcorr.interface.errors import ErrorCode
-from pathcorr.interface.session import Hub, Session
+from pathcorr.interface.hub import Hub
+from pathcorr.interface.session import Session
 from pathcorr.simulation.sensor_source import SimulatedSensor
 from pathcorr.station import Station
 

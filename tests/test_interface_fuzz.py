@@ -21,7 +21,8 @@ from test_interface_session import SEED, Wire, train_directly
 from pathcorr.interface import messages as m
 from pathcorr.interface.codec import START, FrameDecoder, decode, encode, pack_frame
 from pathcorr.interface.errors import DecodeError
-from pathcorr.interface.session import Hub, Session
+from pathcorr.interface.hub import Hub
+from pathcorr.interface.session import Session
 from pathcorr.simulation.sensor_source import SimulatedSensor
 from pathcorr.station import Station
 

@@ -20,7 +20,8 @@ from pathcorr.interface import messages as m
 from pathcorr.interface.client import Client, RequestFailed
 from pathcorr.interface.codec import FRAME_OVERHEAD, decode, encode, pack_frame
 from pathcorr.interface.errors import ErrorCode
-from pathcorr.interface.session import Hub, Session, wire_row
+from pathcorr.interface.hub import Hub, wire_row
+from pathcorr.interface.session import Session
 from pathcorr.robotsim import measurement_robot
 from pathcorr.simulation.runs import plan_measurement
 from pathcorr.simulation.sensor_source import SimulatedSensor

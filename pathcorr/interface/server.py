@@ -1,7 +1,7 @@
 """The robot-interface server: asyncio TCP and serial lines (pyserial), one session logic.
 
 Every connection and every serial line gets its own :class:`~pathcorr.interface.session.Session`;
-all share one :class:`~pathcorr.interface.session.Hub` (one station). The transports only
+all share one :class:`~pathcorr.interface.hub.Hub` (one station). The transports only
 move bytes and keep time: the idle timeout (the cell's ``[interface] idle_timeout_s``: a
 TCP connection is closed, a serial line goes back to IDLE) and the inter-byte timeout (a
 started frame whose next byte is late is dropped, ``INTER_BYTE_TIMEOUT_S``). Safe
@@ -26,7 +26,8 @@ import serial
 from pathcorr.cell import InterfaceConfig
 from pathcorr.errors import CellError
 from pathcorr.interface.codec import FRAME_OVERHEAD, INTER_BYTE_TIMEOUT_S, MAX_PAYLOAD
-from pathcorr.interface.session import Done, Hub, Session, Work
+from pathcorr.interface.hub import Done, Hub, Work
+from pathcorr.interface.session import Session
 from pathcorr.station import Station
 
 log = logging.getLogger(__name__)
