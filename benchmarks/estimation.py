@@ -9,8 +9,9 @@ For each N, one synthetic run (three features, (y, z, rx)-like masks, placement 
 from 2 mm / 1 mrad) is solved repeatedly; medians are printed in ms:
 
 * ``build / solve / marg``: one Gauss-Newton step by hand: the graph (prior graph,
-  linearised measurement factors), GTSAM's sequential elimination + back-substitution,
-  and all marginals (Bayes net blocks, selected inversion, correction covariances);
+  linearised measurement factors), GTSAM's sequential elimination with the Bayes net's
+  blocks read and back-substituted, and all marginals (selected inversion, correction
+  covariances);
 * ``gtsam.Marginals``: GTSAM's own route to the marginals of all variables of the same graph
   (two points each, :mod:`estimation.keys`, and the pose), for comparison (no neighbour
   blocks between variables, no pose cross blocks);

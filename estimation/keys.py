@@ -29,7 +29,7 @@ def pose_key(n_points: int) -> int:
     return (n_points + 1) // 2
 
 
-def variable_dim(key: np.ndarray | int, n_points: int) -> np.ndarray | int:
+def variable_dim(key: np.ndarray | int, n_points: int) -> np.ndarray:
     """Dimension of deviation variable(s) ``key`` (12, or 6 for a last single position)."""
     return np.where(2 * np.asarray(key) + 1 < n_points, 12, 6)
 

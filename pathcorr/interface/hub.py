@@ -28,7 +28,7 @@ import numpy as np
 from pathcorr import __version__
 from pathcorr.cell import ApplicationProgram, CorrectionPoint
 from pathcorr.errors import CellError, PathcorrError, ProtocolError, unknown_choice
-from pathcorr.geometry import correction_from_mm_deg, correction_to_mm_deg, rotate_correction
+from pathcorr.geometry import correction_from_mm_deg, correction_to_mm_deg, pose_from_kuka, rotate_correction
 from pathcorr.interface import messages as m
 from pathcorr.interface.codec import MAX_PAYLOAD
 from pathcorr.interface.errors import ErrorCode
@@ -264,10 +264,12 @@ class Hub:
             raise refuse(ErrorCode.OUT_OF_ORDER, f"{what}: this session has no open run")
         return self.run
 
-    def measure_point(self, session: Session, point: int, T_wobj_tcp: np.ndarray, trigger: int) -> None:
-        """MEASURE_POINT: the pose (4, 4) reported at trigger ``trigger`` at ``point`` (0-based)."""
+    def measure_point(self, session: Session, point: int, pose_mm_deg: tuple[float, ...],
+                      trigger: int) -> None:
+        """MEASURE_POINT: the pose reported at trigger ``trigger`` at ``point`` (0-based), as
+        the wire gives it (``X, Y, Z, A, B, C`` in mm, deg, work-object frame)."""
         run = self._own_run(session, "MEASURE_POINT")
-        self.station.measure_point(point, T_wobj_tcp, trigger)
+        self.station.measure_point(point, pose_from_kuka(np.array(pose_mm_deg)), trigger)
         run.measured.add(point)
 
     def run_end(self, session: Session) -> None:

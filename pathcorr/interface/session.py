@@ -13,10 +13,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 
-import numpy as np
-
 from pathcorr.errors import PathcorrError, ProtocolError, unknown_choice
-from pathcorr.geometry import pose_from_kuka
 from pathcorr.interface import messages as m
 from pathcorr.interface.codec import Frame, FrameDecoder, encode, error_reply
 from pathcorr.interface.errors import DecodeError, ErrorCode
@@ -149,7 +146,7 @@ class Session:
 
     def _measure_point(self, msg: m.MeasurePoint) -> m.Ack:
         index = self._measure_index(msg.point_no, msg.point, "MEASURE_POINT")
-        self.hub.measure_point(self, index, pose_from_kuka(np.array(msg.pose_mm_deg)), msg.trigger)
+        self.hub.measure_point(self, index, msg.pose_mm_deg, msg.trigger)
         return m.Ack(msg.TYPE)
 
     def _run_end(self, msg: m.RunEnd) -> m.Ack:
