@@ -32,9 +32,9 @@ import numpy as np
 import zarr
 
 from pathcorr.archive import RunRecord, open_archive, read_field, read_run, write_run
-from pathcorr.cellfile import load_cell
-from pathcorr.job import run_job
-from pathcorr.pipeline import Features, PointCorrections
+from pathcorr.cell.loader import load_cell
+from pathcorr.correction.pipeline import Features, PointCorrections
+from pathcorr.simulation.job import run_job
 
 TIME = "2026-05-01T10:00:00Z"
 

@@ -25,12 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-from pathcorr.cellfile import load_cell
+from pathcorr.cell.loader import load_cell
 from pathcorr.interface import messages as m
 from pathcorr.interface.client import Client, RequestFailed, TcpLink
 from pathcorr.interface.codec import encode
-from pathcorr.report import table
-from pathcorr.robotsim import measurement_robot
+from pathcorr.simulation.robot_sim import measurement_robot
+from pathcorr.texttables import table
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -8,7 +8,7 @@ Run from the repository root as a module (as a script its name would shadow the
 The default cell's three application robots get synthetic programs of N points each
 along the sill (weld1, clean1) and the roof (inspect1), all with the weld robot's limits
 (5 mm, 2 deg, 30 mm/m). The estimate is the real joint estimate of one simulated run
-(:func:`pathcorr.job.run_job`) with its work-object rotation about z set to 0 ("no limit
+(:func:`pathcorr.simulation.job.run_job`) with its work-object rotation about z set to 0 ("no limit
 binds") or to the angle at which 10 % of all points exceed a per-point limit (a conveyor
 placement error: the correction grows along the features until the translation limit
 binds at their ends).
@@ -31,10 +31,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from pathcorr.cell import ApplicationProgram, Cell, PathPoint, nominal_tcp_on_feature
-from pathcorr.cellfile import load_cell
-from pathcorr.job import run_job
-from pathcorr.report import table
+from pathcorr.cell.loader import load_cell
+from pathcorr.cell.model import ApplicationProgram, Cell, PathPoint, nominal_tcp_on_feature
+from pathcorr.simulation.job import run_job
+from pathcorr.texttables import table
 from planner.distribute import distribute, plan_cell, point_estimates
 from planner.limits import limit_metric
 from planner.segments import point_violations

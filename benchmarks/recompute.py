@@ -20,11 +20,11 @@ Measured in one invocation, after a warm-up of the workers on 16 runs:
   recomputation reads (``features``, ``ok``, ``rms``, ``robot_offset``, ``eq8`` and the
   outcome's ``estimate.corrections``, ``tables.correction``), sequentially, nothing checked;
 * ``archive read``: the same through :mod:`pathcorr.archive` (concurrent per batch, CRCs);
-* ``compute only``: :func:`pathcorr.recompute.recompute_run` of every run in this process
+* ``compute only``: :func:`pathcorr.recompute.core.recompute_run` of every run in this process
   with the data read beforehand (no archive I/O, no dask): the ceiling of one worker, with
   the time of the joint estimate and of the planner per run, and (cProfile, 100 runs) the
   time inside GTSAM's and Clarabel's compiled calls: the floor no Python-side work removes;
-* ``recompute, N workers``: :func:`pathcorr.recompute_batch.recompute` of every run with its
+* ``recompute, N workers``: :func:`pathcorr.recompute.batch.recompute` of every run with its
   own training and the default settings on a local cluster of N processes (one thread each),
   writing the results into a hard-linked copy of the archive (write-once: the originals
   are never touched). Its worker seconds split into read, compute and write (wall), with
@@ -60,15 +60,15 @@ from pathcorr.archive import (
     write_training,
 )
 from pathcorr.archive.results import PIPELINE, outcome_result
-from pathcorr.cellfile import default_cell_path, load_cell
-from pathcorr.pipeline import Features
-from pathcorr.recompute import RecomputeSettings, recompute_run
-from pathcorr.recompute_batch import dask_client, recompute
-from pathcorr.recompute_worker import OLD_ARRAYS, RUN_ARRAYS, read_each, worker_context
-from pathcorr.report import table
+from pathcorr.cell.loader import default_cell_path, load_cell
+from pathcorr.correction.pipeline import Features
+from pathcorr.recompute.batch import dask_client, recompute
+from pathcorr.recompute.core import RecomputeSettings, recompute_run
+from pathcorr.recompute.worker import OLD_ARRAYS, RUN_ARRAYS, read_each, worker_context
 from pathcorr.simulation.controller import measure, train_station
 from pathcorr.simulation.sensor_source import SimulatedSensor
 from pathcorr.simulation.truth import draw_truth
+from pathcorr.texttables import table
 
 SERIES = (("count = 20\n", "count = 95\n"), ("count = 16\n", "count = 76\n"),
           ('count = 6\nprefix = "B"', 'count = 29\nprefix = "B"'))
@@ -138,7 +138,7 @@ def archive_read(root: Path, run_ids: list[str], batch: int = 8) -> None:
 
 
 def compute_only(root: Path, run_ids: list[str]) -> tuple[float, float, float, float]:
-    """:func:`pathcorr.recompute.recompute_run` of every run in this process, the data read
+    """:func:`pathcorr.recompute.core.recompute_run` of every run in this process, the data read
     beforehand: the compute ceiling of one worker. Returns the wall seconds, the seconds
     spent in the joint estimate (GTSAM) and in the planner, summed over the runs, and the
     seconds per run inside the compiled solvers (:func:`benchmarks.native.native_seconds`)."""

@@ -14,11 +14,11 @@ import time
 
 import numpy as np
 
-from pathcorr.cellfile import load_cell
-from pathcorr.report import table
+from pathcorr.cell.loader import load_cell
 from pathcorr.sensor.laser import simulate_profiles
 from pathcorr.simulation.runs import plan_measurement, simulate_measurement_run
 from pathcorr.simulation.truth import draw_robots, draw_truth
+from pathcorr.texttables import table
 
 
 def main(argv: list[str] | None = None) -> None:

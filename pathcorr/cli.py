@@ -14,19 +14,19 @@ from typing import TYPE_CHECKING
 from pathcorr.errors import PathcorrError
 
 if TYPE_CHECKING:
-    from pathcorr.cell import Cell
+    from pathcorr.cell.model import Cell
 
 
 def _cell_show(args: argparse.Namespace) -> int:
-    from pathcorr.cellfile import load_cell
-    from pathcorr.report import cell_summary
+    from pathcorr.cell.loader import load_cell
+    from pathcorr.texttables import cell_summary
 
     print(cell_summary(load_cell(args.path)))
     return 0
 
 
 def _cell_check(args: argparse.Namespace) -> int:
-    from pathcorr.cellfile import load_cell
+    from pathcorr.cell.loader import load_cell
 
     cell = load_cell(args.path)
     print(f"{cell.source}: ok ({len(cell.robots)} robots, {len(cell.measurement.points)} correction points)")
@@ -36,9 +36,9 @@ def _cell_check(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     import json
 
-    from pathcorr.cellfile import load_cell
-    from pathcorr.job import run_job
-    from pathcorr.runreport import run_json, run_text
+    from pathcorr.cell.loader import load_cell
+    from pathcorr.simulation.job import run_job
+    from pathcorr.simulation.job_report import run_json, run_text
 
     result = run_job(load_cell(args.cell), seed=args.seed, mode=args.motion)
     print(run_text(result))
@@ -91,7 +91,7 @@ def _archive_job(result, path: str) -> str:
 
 def _runs_list(args: argparse.Namespace) -> int:
     from pathcorr.archive import list_runs, open_archive
-    from pathcorr.archive.report import runs_listing
+    from pathcorr.archive.summaries import runs_listing
 
     print(runs_listing(args.archive, list_runs(open_archive(args.archive))))
     return 0
@@ -99,7 +99,7 @@ def _runs_list(args: argparse.Namespace) -> int:
 
 def _runs_show(args: argparse.Namespace) -> int:
     from pathcorr.archive import open_archive, read_run, read_training
-    from pathcorr.archive.report import run_detail
+    from pathcorr.archive.summaries import run_detail
     from pathcorr.errors import ArchiveError
 
     archive = open_archive(args.archive)
@@ -121,9 +121,9 @@ RUNS_FAILED = 3
 def _recompute(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from pathcorr.archive.report import recompute_text
-    from pathcorr.recompute import RecomputeSettings, load_settings
-    from pathcorr.recompute_batch import dask_client, recompute
+    from pathcorr.archive.summaries import recompute_text
+    from pathcorr.recompute.batch import dask_client, recompute
+    from pathcorr.recompute.core import RecomputeSettings, load_settings
 
     settings = load_settings(args.settings) if args.settings else RecomputeSettings()
     with dask_client(args.workers, args.scheduler) as client, \
@@ -141,10 +141,10 @@ def _recompute(args: argparse.Namespace) -> int:
 def _serve(args: argparse.Namespace) -> int:
     import logging
 
-    from pathcorr.cellfile import load_cell
+    from pathcorr.cell.loader import load_cell
+    from pathcorr.correction.station import Station
     from pathcorr.interface.server import run_server
     from pathcorr.simulation.sensor_source import SimulatedSensor
-    from pathcorr.station import Station
 
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -156,7 +156,7 @@ def _serve(args: argparse.Namespace) -> int:
         from pathlib import Path
 
         from pathcorr.archive import open_archive
-        from pathcorr.archive.station import StationArchive
+        from pathcorr.archive.recorder import StationArchive
 
         on_run = StationArchive(open_archive(archive, mode="a"), cell,
                                 Path(cell.source).read_text(encoding="utf-8")).record
@@ -169,9 +169,9 @@ def _serve(args: argparse.Namespace) -> int:
 def _robot_sim(args: argparse.Namespace) -> int:
     import json
 
-    from pathcorr.cellfile import load_cell
+    from pathcorr.cell.loader import load_cell
     from pathcorr.interface.client import Client, SerialLink, TcpLink
-    from pathcorr.robotsim import application_robot, measurement_robot, report_json, report_text
+    from pathcorr.simulation.robot_sim import application_robot, measurement_robot, report_json, report_text
     from pathcorr.simulation.sensor_source import SimulatedSensor
 
     cell = load_cell(args.cell)
@@ -196,7 +196,7 @@ def _robot_sim(args: argparse.Namespace) -> int:
 def _plan_points(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from pathcorr.cellfile import default_cell_path, load_cell
+    from pathcorr.cell.loader import default_cell_path, load_cell
     from pathcorr.errors import CellError
     from planner.points import cell_plan, make_design, plan_even, plan_points, plan_report, planned_cell_text
 

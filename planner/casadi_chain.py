@@ -1,4 +1,4 @@
-"""Forward kinematics of a :class:`pathcorr.robot.Robot` as a CasADi function.
+"""Forward kinematics of a :class:`pathcorr.kinematics.robot.Robot` as a CasADi function.
 
 Built from the pinocchio model's own joint placements and axes (``pinocchio.casadi`` is
 not packaged in the pip wheel), so it holds for any URDF or OPW robot whose joints on the
@@ -13,7 +13,7 @@ import re
 import casadi as ca
 import numpy as np
 
-from pathcorr.robot import Robot, joint_axis
+from pathcorr.kinematics.robot import Robot, joint_axis
 
 
 def _rotation_about(axis: np.ndarray, angle: ca.SX) -> ca.SX:

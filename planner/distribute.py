@@ -12,7 +12,7 @@ kinematic NLP. :func:`distribute` then does, per run and program:
 2. the predicted error: the estimate's translation covariance plus the robot's accuracy
    prior, isotropic with 1-sigma ``a / sqrt(3)`` per axis where ``a`` is the robot's
    repeatability if it is the measurement robot (``cell.sensor.robot``) and its absolute
-   accuracy otherwise (``a`` is a 3-D RMS, as :meth:`pathcorr.robot.Robot.perturbed`
+   accuracy otherwise (``a`` is a 3-D RMS, as :meth:`pathcorr.kinematics.robot.Robot.perturbed`
    draws it); ``sigma`` = square root of the largest eigenvalue;
 3. the table frame's axes (``"base"``: ``R_base_wobj = (T_world_base^-1 T_world_wobj)[:3, :3]``);
 4. limits (:mod:`planner.limits`), kinematic feasibility (:mod:`planner.feasibility`) and
@@ -28,7 +28,7 @@ from typing import Protocol
 
 import numpy as np
 
-from pathcorr.cell import ApplicationProgram, Cell, PathPoint, RobotConfig, build_robot
+from pathcorr.cell.model import ApplicationProgram, Cell, PathPoint, RobotConfig, build_robot
 from pathcorr.geometry import inverse, rotate_correction, skew
 
 from .feasibility import Feasibility

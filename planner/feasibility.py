@@ -29,10 +29,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from pathcorr.cell import Limits
+from pathcorr.cell.model import Limits
 from pathcorr.errors import KinematicsError, PlanningError
 from pathcorr.geometry import correction_between, inverse, rotate_correction, skew
-from pathcorr.robot import Robot
+from pathcorr.kinematics.robot import Robot
 
 from .casadi_chain import casadi_fk
 

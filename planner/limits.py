@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pathcorr.cell import Limits
+from pathcorr.cell.model import Limits
 from pathcorr.errors import PlanningError
 
 from .segment_qp import SegmentSolvers, bucket_size, idle

@@ -28,7 +28,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from pathcorr.cell import ON_REJECT, Limits
+from pathcorr.cell.model import ON_REJECT, Limits
 from pathcorr.errors import PlanningError, unknown_choice
 
 from .table import APPLIED, CorrectionRow, CorrectionTable

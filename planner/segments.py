@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pathcorr.cell import Limits
+from pathcorr.cell.model import Limits
 
 Segment = tuple[int, int]
 

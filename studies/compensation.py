@@ -12,8 +12,8 @@ from __future__ import annotations
 import sys
 from dataclasses import replace
 
-from pathcorr.cellfile import load_cell
-from pathcorr.montecarlo import MonteCarlo, monte_carlo
+from pathcorr.cell.loader import load_cell
+from pathcorr.simulation.montecarlo import MonteCarlo, monte_carlo
 from planner.points import run_times
 from studies.common import StudyResult, cell_facts, change, new_figure, progress, study_cli
 

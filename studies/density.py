@@ -17,8 +17,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from pathcorr.cellfile import load_cell
-from pathcorr.montecarlo import monte_carlo
+from pathcorr.cell.loader import load_cell
+from pathcorr.simulation.montecarlo import monte_carlo
 from planner.points import (
     evaluate,
     even_positions,

@@ -15,8 +15,8 @@ from dataclasses import replace
 import numpy as np
 
 from estimation import EstimationSettings, estimate
-from pathcorr.cellfile import load_cell
-from pathcorr.montecarlo import MonteCarlo, monte_carlo
+from pathcorr.cell.loader import load_cell
+from pathcorr.simulation.montecarlo import MonteCarlo, monte_carlo
 from planner.points import requirements
 from studies.common import (
     StudyResult,

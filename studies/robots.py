@@ -17,10 +17,10 @@ import numpy as np
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from pathcorr.cell import build_robot
-from pathcorr.cellfile import load_cell
+from pathcorr.cell.loader import load_cell
+from pathcorr.cell.model import build_robot
 from pathcorr.geometry import apply_correction, correction_between, rotate_correction
-from pathcorr.montecarlo import monte_carlo
+from pathcorr.simulation.montecarlo import monte_carlo
 from pathcorr.simulation.runs import Mover
 from pathcorr.simulation.truth import draw_robots
 from planner.distribute import distribute, plan_cell

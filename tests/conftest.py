@@ -20,11 +20,11 @@ def robots_dir() -> Path:
 
 @pytest.fixture(scope="session")
 def default_cell():
-    """The embedded default cell (:class:`pathcorr.cell.Cell`), loaded once per session.
+    """The embedded default cell (:class:`pathcorr.cell.model.Cell`), loaded once per session.
 
     Imported here rather than at module level so that a broken cell loader fails only the
     tests that use the cell, not the collection of every test file.
     """
-    from pathcorr.cellfile import load_cell
+    from pathcorr.cell.loader import load_cell
 
     return load_cell()

@@ -17,8 +17,8 @@ from pathcorr.cli import main
 
 @pytest.fixture(scope="module")
 def job():
-    from pathcorr.cellfile import load_cell
-    from pathcorr.job import run_job
+    from pathcorr.cell.loader import load_cell
+    from pathcorr.simulation.job import run_job
 
     return run_job(load_cell(), seed=1)
 

@@ -35,17 +35,17 @@ from pathcorr.archive import (
     write_run,
     write_training,
 )
-from pathcorr.correction import CorrectionModel, apply
+from pathcorr.correction.pointwise import CorrectionModel, apply
+from pathcorr.correction.training import train_from_samples
 from pathcorr.errors import ArchiveError
-from pathcorr.training import train_from_samples
 
 TIME = "2026-05-01T10:00:00Z"
 
 
 @pytest.fixture(scope="module")
 def job():
-    from pathcorr.cellfile import load_cell
-    from pathcorr.job import run_job
+    from pathcorr.cell.loader import load_cell
+    from pathcorr.simulation.job import run_job
 
     return run_job(load_cell(), seed=1)
 

@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 
 from pathcorr.archive import COMPLETE, list_runs, open_archive, read_run, training_ids
+from pathcorr.archive.recorder import StationArchive
 from pathcorr.archive.results import PIPELINE
-from pathcorr.archive.station import StationArchive
 from pathcorr.simulation.controller import measure, train_station
 from pathcorr.simulation.sensor_source import SimulatedSensor
 from pathcorr.simulation.truth import draw_truth

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from test_robot import OPW_FILES, ROBOTS_DIR, URDFS, opw_params_from_yaml
 
-from pathcorr.robot import Robot
+from pathcorr.kinematics.robot import Robot
 from planner.casadi_chain import casadi_fk
 
 

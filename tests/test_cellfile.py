@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from pathcorr.cell import UrdfKinematics, build_robot
-from pathcorr.cellfile import default_cell_path, load_cell, parse_cell
+from pathcorr.cell.loader import default_cell_path, load_cell, parse_cell
+from pathcorr.cell.model import UrdfKinematics, build_robot
 from pathcorr.cli import main
 from pathcorr.errors import CellError
 from pathcorr.geometry import make_pose
-from pathcorr.opw import OpwParameters
+from pathcorr.kinematics.opw import OpwParameters
 
 FILE = "cells/x.toml"
 CELLS_DOC = Path(__file__).resolve().parents[1] / "docs" / "cells.md"

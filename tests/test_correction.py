@@ -5,10 +5,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pathcorr.correction import CorrectionModel, apply, correct, correct_batch
+from pathcorr.correction.pointwise import CorrectionModel, apply, correct, correct_batch
+from pathcorr.correction.training import train_point
 from pathcorr.errors import EstimationError
 from pathcorr.geometry import DOF_NAMES, dof_indices
-from pathcorr.training import train_point
 
 STEPS = dict.fromkeys(("x", "y", "z"), 4e-3) | dict.fromkeys(("rx", "ry", "rz"), 0.0175)
 DOFS = ("y", "z", "rx")

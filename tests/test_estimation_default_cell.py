@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from pathcorr.cellfile import load_cell
-from pathcorr.montecarlo import MonteCarlo, monte_carlo
+from pathcorr.cell.loader import load_cell
+from pathcorr.simulation.montecarlo import MonteCarlo, monte_carlo
 
 pytestmark = pytest.mark.slow
 rms, rms_var = MonteCarlo.rms, MonteCarlo.rms_of_variance

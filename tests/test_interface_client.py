@@ -13,6 +13,7 @@ import time
 
 import pytest
 
+from pathcorr.correction.station import Station
 from pathcorr.interface import messages as m
 from pathcorr.interface.client import Client, NoReply, RequestFailed, TcpLink
 from pathcorr.interface.codec import HEADER_SIZE, decode, encode
@@ -20,7 +21,6 @@ from pathcorr.interface.errors import ErrorCode
 from pathcorr.interface.hub import Hub
 from pathcorr.interface.session import Session
 from pathcorr.simulation.sensor_source import SimulatedSensor
-from pathcorr.station import Station
 
 
 def flip(frame: bytes, at: int) -> bytes:

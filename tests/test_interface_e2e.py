@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from pathcorr.archive import list_runs, open_archive
-from pathcorr.job import run_job
+from pathcorr.simulation.job import run_job
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = 5

@@ -18,13 +18,13 @@ from hypothesis import strategies as st
 from test_interface_server import ServerThread
 from test_interface_session import SEED, Wire, train_directly
 
+from pathcorr.correction.station import Station
 from pathcorr.interface import messages as m
 from pathcorr.interface.codec import START, FrameDecoder, decode, encode, pack_frame
 from pathcorr.interface.errors import DecodeError
 from pathcorr.interface.hub import Hub
 from pathcorr.interface.session import Session
 from pathcorr.simulation.sensor_source import SimulatedSensor
-from pathcorr.station import Station
 
 T = m.MsgType
 REQUESTS = [t for t in T if t < 0x80]

@@ -26,7 +26,7 @@ from pathcorr.interface.client import Client, RequestFailed, SerialLink, TcpLink
 from pathcorr.interface.codec import FrameDecoder, encode
 from pathcorr.interface.errors import ErrorCode
 from pathcorr.interface.server import InterfaceServer, allow_list, peer_allowed
-from pathcorr.robotsim import measurement_robot
+from pathcorr.simulation.robot_sim import measurement_robot
 from pathcorr.simulation.runs import plan_measurement
 from pathcorr.simulation.sensor_source import SimulatedSensor
 

@@ -15,6 +15,8 @@ import dataclasses
 import numpy as np
 import pytest
 
+from pathcorr.correction.station import Station
+from pathcorr.correction.training import training_offsets
 from pathcorr.geometry import apply_correction, correction_to_mm_deg, inverse, pose_to_kuka, rotate_correction
 from pathcorr.interface import messages as m
 from pathcorr.interface.client import Client, RequestFailed
@@ -22,11 +24,9 @@ from pathcorr.interface.codec import FRAME_OVERHEAD, decode, encode, pack_frame
 from pathcorr.interface.errors import ErrorCode
 from pathcorr.interface.hub import Hub, wire_row
 from pathcorr.interface.session import Session
-from pathcorr.robotsim import measurement_robot
+from pathcorr.simulation.robot_sim import measurement_robot
 from pathcorr.simulation.runs import plan_measurement
 from pathcorr.simulation.sensor_source import SimulatedSensor
-from pathcorr.station import Station
-from pathcorr.training import training_offsets
 from planner.table import CorrectionRow, CorrectionTable
 
 SEED = 11

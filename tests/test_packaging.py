@@ -17,6 +17,6 @@ def test_every_package_of_the_tree_is_listed_in_pyproject():
 
 
 def test_the_default_cell_is_found():
-    from pathcorr.cellfile import default_cell_path
+    from pathcorr.cell.loader import default_cell_path
 
     assert default_cell_path().is_file()

@@ -6,15 +6,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pathcorr.cellfile import load_cell
+from pathcorr.cell.loader import load_cell
 from pathcorr.cli import main
+from pathcorr.correction.training import train_point
 from pathcorr.features import extract
 from pathcorr.geometry import inverse, make_pose, rot_x
-from pathcorr.job import run_job
 from pathcorr.sensor.laser import SensorSpec, simulate_profile
 from pathcorr.sensor.sections import build_section
+from pathcorr.simulation.job import run_job
 from pathcorr.simulation.runs import without_noise
-from pathcorr.training import train_point
 
 
 @pytest.fixture(scope="module")

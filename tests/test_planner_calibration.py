@@ -9,9 +9,9 @@ the estimate's covariance at the point plus the robot's accuracy prior.
 import numpy as np
 import pytest
 
-from pathcorr.cellfile import load_cell
-from pathcorr.montecarlo import monte_carlo
+from pathcorr.cell.loader import load_cell
 from pathcorr.simulation.apply import applied_errors
+from pathcorr.simulation.montecarlo import monte_carlo
 from planner.distribute import plan_cell, point_estimates
 
 pytestmark = pytest.mark.slow

@@ -1,7 +1,7 @@
 """Distribution of one run's estimate to the default cell's application robots.
 
 The estimate is either the real joint estimate of a simulated run
-(:func:`pathcorr.job.run_job`) or :class:`FieldEstimate`, an estimate with the interface
+(:func:`pathcorr.simulation.job.run_job`) or :class:`FieldEstimate`, an estimate with the interface
 of :class:`estimation.Estimate` whose corrections are a known field: a rigid work-object
 correction plus optional local deviations along the features, so every expected table
 value can be computed here from the geometry.
@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from pathcorr.cell import Cell, PathPoint, nominal_tcp_on_feature
+from pathcorr.cell.model import Cell, PathPoint, nominal_tcp_on_feature
 from pathcorr.geometry import (
     apply_correction,
     correction_between,
@@ -26,7 +26,7 @@ from pathcorr.geometry import (
     pose_from_abb,
     pose_from_kuka,
 )
-from pathcorr.job import run_job
+from pathcorr.simulation.job import run_job
 from planner.distribute import distribute, plan_cell
 from planner.table import APPLIED, STATUSES
 

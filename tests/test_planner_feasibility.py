@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from test_planner_distribute import SMALL, FieldEstimate, applied_within_limits
 
-from pathcorr.cell import build_robot
+from pathcorr.cell.model import build_robot
 from pathcorr.errors import PlanningError
 from pathcorr.geometry import apply_correction, correction_between, inverse, rotate_correction
 from planner.distribute import distribute, plan_cell

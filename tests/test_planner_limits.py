@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from pathcorr.cell import Limits
+from pathcorr.cell.model import Limits
 from planner.limits import CAP, FLOOR, LimitsProblem
 from planner.segment_qp import SegmentSolvers, bucket_size
 

@@ -1,7 +1,7 @@
 """Correction-point planning (planner/points/): criterion, selection, cell files.
 
 The criterion is checked against independent computations (the dense Bayesian bound with
-the per-point noise of pathcorr.noise, the analytic prior), the selection against even
+the per-point noise of pathcorr.correction.point_noise, the analytic prior), the selection against even
 spacing and in a Monte-Carlo run of the simulator, the written cell files by loading them.
 """
 
@@ -19,13 +19,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from estimation import EstimationProblem, bound
-from pathcorr.cellfile import default_cell_path, load_cell, parse_cell
+from pathcorr.cell.loader import default_cell_path, load_cell, parse_cell
 from pathcorr.cli import main
+from pathcorr.correction.pipeline import PRIOR_FLOOR
+from pathcorr.correction.point_noise import correction_covariances
 from pathcorr.errors import PlanningError
 from pathcorr.geometry import skew
-from pathcorr.montecarlo import monte_carlo
-from pathcorr.noise import correction_covariances
-from pathcorr.pipeline import PRIOR_FLOOR
+from pathcorr.simulation.montecarlo import monte_carlo
 from planner.points import (
     dumps_toml,
     evaluate,
@@ -67,7 +67,7 @@ def _judged_trace(req, cov_wobj: np.ndarray) -> np.ndarray:
 
 def test_prediction_equals_the_dense_bound(design, models) -> None:
     """Posterior at correction points and between them = the dense linear-Gaussian bound
-    with the noise of pathcorr.noise.correction_covariances (no GTSAM, no OU bridge)."""
+    with the noise of pathcorr.correction.point_noise.correction_covariances (no GTSAM, no OU bridge)."""
     positions = even_positions(design, 9.0)
     cell = layout_cell(design, positions)
     points = cell.measurement.points

@@ -22,8 +22,8 @@ from pathcorr.archive import archive_job, list_runs, open_archive, read_run, rea
 from pathcorr.archive.results import OUTCOME_ARRAYS, PIPELINE, read_tables
 from pathcorr.cli import RUNS_FAILED, main
 from pathcorr.errors import ArchiveError
-from pathcorr.recompute import RecomputeSettings, hold, result_name
-from pathcorr.recompute_batch import _holds, recompute
+from pathcorr.recompute.batch import _holds, recompute
+from pathcorr.recompute.core import RecomputeSettings, hold, result_name
 from planner.distribute import distribute, plan_cell
 
 OWN = result_name(None, RecomputeSettings())
@@ -32,7 +32,7 @@ CAUCHY = RecomputeSettings(EstimationSettings(robust="cauchy", outlier_threshold
 
 @pytest.fixture(scope="module")
 def jobs(default_cell):
-    from pathcorr.job import run_job
+    from pathcorr.simulation.job import run_job
 
     return [run_job(default_cell, seed=s) for s in (1, 2, 3)]
 
@@ -207,7 +207,7 @@ def test_held_rows_follow_the_recorded_previous_runs(jobs, base):
 
 @pytest.mark.slow
 def test_local_process_cluster_gives_the_in_process_results(archive, tmp_path, clusters):
-    from pathcorr.recompute_batch import dask_client
+    from pathcorr.recompute.batch import dask_client
 
     other = tmp_path / "p.zarr"
     shutil.copytree(archive, other)

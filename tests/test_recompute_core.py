@@ -1,6 +1,6 @@
 """The recomputation core and the archived outcome (estimate + tables), on a real simulated job.
 
-Truths: the pipeline itself (:func:`pathcorr.pipeline.process_run` and the station's own
+Truths: the pipeline itself (:func:`pathcorr.correction.pipeline.process_run` and the station's own
 run), the planner's ``last_good`` rule applied by the planner, the correction law written
 out per point from S, J and s0, the training fit from the archived samples, and numbers
 computed by hand for the comparison statistics.
@@ -27,11 +27,12 @@ from pathcorr.archive import (
     write_training,
 )
 from pathcorr.archive.results import PIPELINE, outcome_result, read_outcome, read_tables, table_corrections
-from pathcorr.correction import CorrectionModel
+from pathcorr.correction.pipeline import process_run
+from pathcorr.correction.point_noise import cell_feature_noise
+from pathcorr.correction.pointwise import CorrectionModel
+from pathcorr.correction.training import train_from_samples
 from pathcorr.errors import EstimationError, PlanningError, TrainingError
-from pathcorr.noise import cell_feature_noise
-from pathcorr.pipeline import process_run
-from pathcorr.recompute import (
+from pathcorr.recompute.core import (
     PointStats,
     RecomputeSettings,
     build_context,
@@ -44,7 +45,6 @@ from pathcorr.recompute import (
     segment_sizes,
     summarise,
 )
-from pathcorr.training import train_from_samples
 from planner.distribute import distribute, plan_cell
 
 TIME = "2026-05-01T10:00:00Z"
@@ -52,7 +52,7 @@ TIME = "2026-05-01T10:00:00Z"
 
 @pytest.fixture(scope="module")
 def job(default_cell):
-    from pathcorr.job import run_job
+    from pathcorr.simulation.job import run_job
 
     return run_job(default_cell, seed=1)
 
@@ -147,7 +147,7 @@ def test_recompute_run_is_the_pipeline_and_reproduces_the_station_run(job, conte
 
 
 def test_a_new_training_gives_the_correction_law_of_that_training(default_cell, job, plan):
-    from pathcorr.job import run_job
+    from pathcorr.simulation.job import run_job
 
     other = run_job(default_cell, seed=2)  # another set-up: its training, its run
     names = tuple(p.name for p in default_cell.measurement.points)

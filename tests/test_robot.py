@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 
 from pathcorr.errors import KinematicsError
 from pathcorr.geometry import log_so3, rot_y, rot_z
-from pathcorr.opw import OpwParameters
-from pathcorr.robot import Robot
+from pathcorr.kinematics.opw import OpwParameters
+from pathcorr.kinematics.robot import Robot
 
 ROBOTS_DIR = Path(__file__).resolve().parents[2] / "shared" / "robots"
 URDFS = ("kuka_kr16_2.urdf", "kuka_kr210l150.urdf", "abb_irb2400.urdf")

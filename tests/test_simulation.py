@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pathcorr.cellfile import load_cell
+from pathcorr.cell.loader import load_cell
 from pathcorr.features import extract
 from pathcorr.geometry import exp_so3, inverse
 from pathcorr.sensor.laser import simulate_profile

@@ -5,15 +5,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pathcorr.errors import TrainingError
-from pathcorr.geometry import DOF_NAMES, dof_indices
-from pathcorr.training import (
+from pathcorr.correction.training import (
     ILL_POSED_CONDITION,
     pseudo_inverse,
     train_from_samples,
     train_point,
     training_offsets,
 )
+from pathcorr.errors import TrainingError
+from pathcorr.geometry import DOF_NAMES, dof_indices
 
 STEPS = {"x": 4e-3, "y": 4e-3, "z": 4e-3, "rx": np.radians(1.0), "ry": np.radians(1.0),
          "rz": np.radians(1.0)}

@@ -20,15 +20,15 @@ import zarr
 
 from pathcorr import __version__
 from pathcorr.archive.store import COMPLETE, INCOMPLETE, ArchiveStore, Node, check_name, jsonable
-from pathcorr.cell import Cell
+from pathcorr.cell.model import Cell
+from pathcorr.correction.pipeline import Features, PointCorrections
+from pathcorr.correction.training import PointTraining, TrainingSamples
 from pathcorr.errors import ArchiveError
 from pathcorr.geometry import dof_indices
-from pathcorr.pipeline import Features, PointCorrections
 from pathcorr.simulation.runs import RawRun
-from pathcorr.training import PointTraining, TrainingSamples
 
 if TYPE_CHECKING:
-    from pathcorr.job import JobResult
+    from pathcorr.simulation.job import JobResult
 
 Result = Node
 """A later stage's result for a run (joint estimate, tables sent, ...): named arrays + attrs."""

@@ -5,7 +5,7 @@ What the pipeline makes of a run after eq. 8 -- the joint estimate
 (:class:`planner.table.CorrectionTable`) -- is archived as ONE result node of the run, so
 it becomes visible all at once: ``runs/<run id>/results/pipeline`` for what production made
 of the run (:data:`PIPELINE`), ``recomputed.<label>`` for a batch recomputation
-(:mod:`pathcorr.recompute`), which also holds its new ``eq7`` and ``eq8`` (N, 6). Layout
+(:mod:`pathcorr.recompute.core`), which also holds its new ``eq7`` and ``eq8`` (N, 6). Layout
 (docs/archive.md):
 
 * ``estimate.<field>`` arrays: the :data:`ESTIMATE_ARRAYS` of the estimate and its joint
@@ -19,7 +19,7 @@ of the run (:data:`PIPELINE`), ``recomputed.<label>`` for a batch recomputation
   run's (``None``: none), so that a recomputation holds rows exactly as production did.
 
 The estimate's problem is the run's input, not a result: :func:`read_outcome` takes it
-(rebuild it with :func:`pathcorr.pipeline.estimation_problem`); its chain is rebuilt from it.
+(rebuild it with :func:`pathcorr.correction.pipeline.estimation_problem`); its chain is rebuilt from it.
 """
 
 from __future__ import annotations

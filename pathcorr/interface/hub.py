@@ -1,6 +1,6 @@
 """What all robot sessions of one interface server share: the station and the open steps.
 
-A :class:`Hub` holds the :class:`~pathcorr.station.Station` and who owns the open training
+A :class:`Hub` holds the :class:`~pathcorr.correction.station.Station` and who owns the open training
 and the open run (:mod:`pathcorr.interface.session` is one robot's session; every session of
 a server talks to one hub).
 
@@ -26,13 +26,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pathcorr import __version__
-from pathcorr.cell import ApplicationProgram, CorrectionPoint
+from pathcorr.cell.model import ApplicationProgram, CorrectionPoint
+from pathcorr.correction.station import Station
 from pathcorr.errors import CellError, PathcorrError, ProtocolError, unknown_choice
 from pathcorr.geometry import correction_from_mm_deg, correction_to_mm_deg, pose_from_kuka, rotate_correction
 from pathcorr.interface import messages as m
 from pathcorr.interface.codec import MAX_PAYLOAD
 from pathcorr.interface.errors import ErrorCode
-from pathcorr.station import Station
 
 if TYPE_CHECKING:
     from pathcorr.interface.session import Session

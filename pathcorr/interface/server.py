@@ -23,12 +23,12 @@ from concurrent.futures import Future, ThreadPoolExecutor
 
 import serial
 
-from pathcorr.cell import InterfaceConfig
+from pathcorr.cell.model import InterfaceConfig
+from pathcorr.correction.station import Station
 from pathcorr.errors import CellError
 from pathcorr.interface.codec import FRAME_OVERHEAD, INTER_BYTE_TIMEOUT_S, MAX_PAYLOAD
 from pathcorr.interface.hub import Done, Hub, Work
 from pathcorr.interface.session import Session
-from pathcorr.station import Station
 
 log = logging.getLogger(__name__)
 

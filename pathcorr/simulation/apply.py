@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pathcorr.cell import Cell
+from pathcorr.cell.model import Cell
 from pathcorr.geometry import apply_correction, inverse, rotate_correction
 from pathcorr.simulation.runs import Mover
 from pathcorr.simulation.truth import Truth

@@ -1,17 +1,17 @@
 """The simulated measurement robot driving a station in-process, as the robot interface would.
 
 Training: every correction point in program order, the nominal then the elemental moves
-of :func:`pathcorr.training.training_offsets`. Measurement run: every point with the pose
+of :func:`pathcorr.correction.training.training_offsets`. Measurement run: every point with the pose
 the controller reports at its trigger (the fly-by plan of the simulated sensor's world).
 """
 
 from __future__ import annotations
 
-from pathcorr.cell import Cell
-from pathcorr.pipeline import RunResult
+from pathcorr.cell.model import Cell
+from pathcorr.correction.pipeline import RunResult
+from pathcorr.correction.station import Station
+from pathcorr.correction.training import training_offsets
 from pathcorr.simulation.sensor_source import SimulatedSensor
-from pathcorr.station import Station
-from pathcorr.training import training_offsets
 
 
 def train_station(cell: Cell, sensor: SimulatedSensor) -> Station:

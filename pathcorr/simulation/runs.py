@@ -19,9 +19,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from pathcorr.cell import Cell, RobotConfig, build_robot
+from pathcorr.cell.model import Cell, RobotConfig, build_robot
 from pathcorr.geometry import apply_correction, dof_indices, inverse, rotate_correction
-from pathcorr.robot import Robot
+from pathcorr.kinematics.robot import Robot
 from pathcorr.sensor.laser import simulate_profile, simulate_profiles
 from pathcorr.simulation.motion import FlyByPath
 from pathcorr.simulation.truth import Truth

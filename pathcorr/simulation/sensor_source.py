@@ -1,10 +1,10 @@
-"""The simulator as a sensor source for the station (:class:`pathcorr.station.SensorSource`)."""
+"""The simulator as a sensor source for the station (:class:`pathcorr.correction.station.SensorSource`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from pathcorr.cell import Cell
+from pathcorr.cell.model import Cell
 from pathcorr.simulation.runs import plan_measurement, simulate_measurement_run, training_measure
 from pathcorr.simulation.truth import draw_truth
 
@@ -12,7 +12,7 @@ from pathcorr.simulation.truth import draw_truth
 class SimulatedSensor:
     """The simulator as a sensor: the same world, randomness and order as ``pathcorr run``.
 
-    Seeded like :func:`pathcorr.job.run_job`, a robot that trains the points in program
+    Seeded like :func:`pathcorr.simulation.job.run_job`, a robot that trains the points in program
     order and then performs one measurement run receives the very same profiles. The
     simulated robot moves as the cell's measurement program says, so the run's profiles
     are those of that motion.

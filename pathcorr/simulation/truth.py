@@ -10,7 +10,7 @@ This module is the only place that knows the truth; the correction pipeline neve
   of an application program that coincides with a correction point gets the same value.
   A deviation ``d`` moves the feature frame by :func:`pathcorr.geometry.apply_correction`.
 * Robots: each robot's true kinematics is its nominal model with kinematic parameter errors
-  sized to its absolute-accuracy figure (:meth:`pathcorr.robot.Robot.perturbed`).
+  sized to its absolute-accuracy figure (:meth:`pathcorr.kinematics.robot.Robot.perturbed`).
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pathcorr.cell import Cell, CorrectionPoint, PathPoint, build_robot
+from pathcorr.cell.model import Cell, CorrectionPoint, PathPoint, build_robot
 from pathcorr.geometry import apply_correction, correction_between, correction_pose, inverse
-from pathcorr.robot import Robot
+from pathcorr.kinematics.robot import Robot
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pathcorr.cell import R_FEATURE_SENSOR, CorrectionPoint
+from pathcorr.cell.model import R_FEATURE_SENSOR, CorrectionPoint
 from pathcorr.errors import PlanningError
 from pathcorr.geometry import inverse, kuka_abc_from_rotation
 

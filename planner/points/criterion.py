@@ -3,7 +3,7 @@
 **Criterion.** The joint estimate is linear-Gaussian (docs/estimation.md), so its posterior
 covariance depends only on where the points are, which DOFs they train and their noise, not
 on measured values. :func:`evaluate` builds the estimation problem of a candidate layout with
-zero measurements (the per-point eq. 8 noise model of :mod:`pathcorr.noise` with the training
+zero measurements (the per-point eq. 8 noise model of :mod:`pathcorr.correction.point_noise` with the training
 of a representative point of each feature, :func:`feature_models`), solves
 it with :func:`estimation.estimate` and predicts the covariance at every application point
 (:meth:`estimation.Estimate.predict`), moved to the TCP by the lever arm. An application point
@@ -27,9 +27,9 @@ import numpy as np
 from scipy.stats import chi2
 
 from estimation import EstimationSettings, estimate
-from pathcorr.cell import Cell, CorrectionPoint
-from pathcorr.noise import motion_directions
-from pathcorr.pipeline import Features, PointCorrections, estimation_problem
+from pathcorr.cell.model import Cell, CorrectionPoint
+from pathcorr.correction.pipeline import Features, PointCorrections, estimation_problem
+from pathcorr.correction.point_noise import motion_directions
 from pathcorr.simulation.motion import FlyByPath
 
 from .design import PointsDesign, Requirements

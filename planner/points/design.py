@@ -17,11 +17,11 @@ import numpy as np
 from scipy.stats import chi2
 
 from estimation import measurement_covariance
-from pathcorr.cell import Cell, CorrectionPoint
+from pathcorr.cell.model import Cell, CorrectionPoint
+from pathcorr.correction.point_noise import noise_figures
+from pathcorr.correction.training import PointTraining
 from pathcorr.errors import PlanningError
 from pathcorr.geometry import dof_indices, inverse, skew
-from pathcorr.noise import noise_figures
-from pathcorr.training import PointTraining
 
 DEFAULT_CONFIDENCE = 0.95
 """Default probability that an application point's error lies inside its tolerance."""
@@ -42,7 +42,7 @@ class FeatureTemplate:
     ``zone_inner`` / ``zone_end`` (m) the fly-by radius of inner points and of the first and
     last; ``ascending``: the path runs towards larger arclength.
 
-    The eq. 8 noise of a point (:func:`pathcorr.noise.correction_covariances`) is
+    The eq. 8 noise of a point (:func:`pathcorr.correction.point_noise.correction_covariances`) is
     ``noise_base + sum_ij u_i u_j noise_motion[i, j]`` (training frame) for its unit motion
     direction ``u``: the trigger timing acts along the motion. The quadratic form is taken
     from :func:`estimation.measurement_covariance` at six directions (:func:`_noise_form`),

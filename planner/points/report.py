@@ -31,7 +31,7 @@ def feature_profile(plan: PointsPlan, step: float = 0.01) -> dict[str, tuple[np.
 def plan_report(plan: PointsPlan, others: tuple[PointsPlan, ...] = ()) -> str:
     """The plan for people: requirements per program, the layouts compared, the chosen
     points and the predicted error along each feature (mm, s)."""
-    from pathcorr.report import table
+    from pathcorr.texttables import table
 
     design, req, ev = plan.design, plan.design.requirements, plan.evaluation
     cell = design.cell

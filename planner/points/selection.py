@@ -24,7 +24,7 @@ from functools import partial
 
 import numpy as np
 
-from pathcorr.cell import Cell
+from pathcorr.cell.model import Cell
 
 from .criterion import Evaluation, evaluate, layout_cell, measurement_cell, run_times
 from .design import PointsDesign

@@ -15,7 +15,7 @@ import pinocchio as pin
 from scipy.stats import qmc
 
 from pathcorr.errors import KinematicsError, unknown_choice
-from pathcorr.opw import OPW_TIP_FRAME, OpwParameters, build_opw_model
+from pathcorr.kinematics.opw import OPW_TIP_FRAME, OpwParameters, build_opw_model
 
 _AXIS_OF_TYPE = {
     "JointModelRX": np.array([1.0, 0.0, 0.0]),
@@ -109,7 +109,7 @@ class Robot:
 
     @classmethod
     def from_opw(cls, params: OpwParameters, name: str = "opw") -> Robot:
-        """Robot of OPW geometry (see :mod:`pathcorr.opw`); tip frame ``tool0`` = OPW flange."""
+        """Robot of OPW geometry (see :mod:`pathcorr.kinematics.opw`); tip frame ``tool0`` = OPW flange."""
         return cls(build_opw_model(params, name), OPW_TIP_FRAME, name)
 
     # ----------------------------------------------------------------- properties

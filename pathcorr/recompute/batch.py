@@ -5,15 +5,15 @@ named), copies the cells and trainings they need when writing into another archi
 (:func:`_prepare_out`), then drives two dask stages per batch of :data:`BATCH` runs (a task
 per batch, not per run), at most a few batches per worker at a time:
 
-1. :func:`pathcorr.recompute_worker.compute_batch` reads and recomputes the batch on a
+1. :func:`pathcorr.recompute.worker.compute_batch` reads and recomputes the batch on a
    worker; the result stays there and the client fetches only the tables of ``last_good``
-   programs (:func:`pathcorr.recompute_worker.view_batch`);
+   programs (:func:`pathcorr.recompute.worker.view_batch`);
 2. the client holds rows by the ``last_good`` rule in time order (:func:`_holds`), then
-   :func:`pathcorr.recompute_worker.write_batch` on the worker that holds the batch
+   :func:`pathcorr.recompute.worker.write_batch` on the worker that holds the batch
    compares and writes.
 
 What runs on the workers, their caches and the archive I/O are in
-:mod:`pathcorr.recompute_worker`; :func:`dask_client` gives a client of a local cluster or
+:mod:`pathcorr.recompute.worker`; :func:`dask_client` gives a client of a local cluster or
 of a running scheduler. A run that fails is reported in its :class:`RunLine` of the
 :class:`RecomputeReport`; the other runs go on. Results are the same whatever the number
 of workers: each run is computed from its own data alone and the holds are applied in the
@@ -43,8 +43,8 @@ from pathcorr.archive import (
 from pathcorr.archive.results import PIPELINE, read_tables
 from pathcorr.archive.store import check_name
 from pathcorr.errors import ArchiveError, PathcorrError
-from pathcorr.recompute import PointStats, RecomputeSettings, hold, result_name
-from pathcorr.recompute_worker import Job, RunLine, Timings, compute_batch, view_batch, write_batch
+from pathcorr.recompute.core import PointStats, RecomputeSettings, hold, result_name
+from pathcorr.recompute.worker import Job, RunLine, Timings, compute_batch, view_batch, write_batch
 from planner.table import CorrectionTable
 
 BATCH = 8

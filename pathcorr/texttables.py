@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from pathcorr.cell import Cell, UrdfKinematics
+from pathcorr.cell.model import Cell, UrdfKinematics
 from pathcorr.geometry import pose_to_kuka
 
 

@@ -11,14 +11,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pathcorr.cell import Cell
+from pathcorr.cell.model import Cell
+from pathcorr.correction.pipeline import RunResult
+from pathcorr.correction.training import PointTraining
 from pathcorr.geometry import dof_indices
-from pathcorr.pipeline import RunResult
 from pathcorr.simulation.apply import applied_errors
 from pathcorr.simulation.controller import measure, train_station
 from pathcorr.simulation.runs import RawRun, RunTruth, run_truth
 from pathcorr.simulation.sensor_source import SimulatedSensor
-from pathcorr.training import PointTraining
 
 NONLINEAR_POSITION = 1e-4
 """Linearity residual (m) of a position feature above which a training is flagged nonlinear."""
@@ -126,7 +126,7 @@ class JobResult:
 def run_job(cell: Cell, seed: int | None = None, mode: str = "flyby") -> JobResult:
     """Train the cell, perform one measurement run, correct it; seeded (cell seed by default).
 
-    The simulated robot drives the same :class:`pathcorr.station.Station` the robot
+    The simulated robot drives the same :class:`pathcorr.correction.station.Station` the robot
     interface serves: training every point with the elemental moves, then one run.
     """
     seed = cell.simulation.seed if seed is None else seed

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimation import bound
-from pathcorr.cell import Cell
+from pathcorr.cell.model import Cell
+from pathcorr.correction.pipeline import RunResult, estimation_problem
 from pathcorr.geometry import dof_indices
-from pathcorr.pipeline import RunResult, estimation_problem
 from pathcorr.simulation.controller import measure, train_station
 from pathcorr.simulation.runs import RunTruth, run_truth
 from pathcorr.simulation.sensor_source import SimulatedSensor

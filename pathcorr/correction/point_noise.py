@@ -22,11 +22,11 @@ from __future__ import annotations
 import numpy as np
 
 from estimation import measurement_covariance
-from pathcorr.cell import Cell
+from pathcorr.cell.model import Cell
+from pathcorr.correction.training import PointTraining
 from pathcorr.features import extract_batch
 from pathcorr.geometry import dof_indices, inverse
 from pathcorr.sensor.laser import simulate_profiles
-from pathcorr.training import PointTraining
 
 CHARACTERISATION_PROFILES = 400
 """Profiles simulated per feature to characterise its feature noise."""

@@ -14,10 +14,10 @@ import numpy as np
 from pathcorr.archive.records import Result, RunInfo, RunRecord
 from pathcorr.archive.store import COMPLETE
 from pathcorr.geometry import DOF_NAMES, correction_to_mm_deg
-from pathcorr.report import table
+from pathcorr.texttables import table
 
 if TYPE_CHECKING:
-    from pathcorr.recompute_batch import RecomputeReport
+    from pathcorr.recompute.batch import RecomputeReport
 
 
 def mm_deg(values: np.ndarray, dofs: Sequence[str] | None = None) -> str:

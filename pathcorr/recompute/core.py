@@ -2,12 +2,12 @@
 
 From an archived run's features and robot offsets ``x - x0`` (never its profiles) and a
 training, :func:`recompute_run` makes new eq. 7/8 corrections
-(:func:`pathcorr.correction.apply`), the joint estimate
-(:func:`pathcorr.pipeline.estimation_problem`, :func:`estimation.estimate`) and the
+(:func:`pathcorr.correction.pointwise.apply`), the joint estimate
+(:func:`pathcorr.correction.pipeline.estimation_problem`, :func:`estimation.estimate`) and the
 planner's correction tables (:func:`planner.distribute.distribute`): the pipeline's own
 functions, in the pipeline's order. The offsets depend on the reported poses and the cell
 only, not on the training, so the archived ones are exactly what
-:func:`pathcorr.pipeline.correct_features` would compute again. What depends only on the
+:func:`pathcorr.correction.pipeline.correct_features` would compute again. What depends only on the
 cell and the training (model, noise covariances, estimation prior, planner's plan) is a
 :class:`Context`, built once and reused for every run.
 
@@ -15,7 +15,7 @@ Runs are independent but for the ``last_good`` rule (a rejected row holds the pr
 run's row): :func:`recompute_run` plans without a previous table and :func:`hold` applies
 the rule afterwards, in the runs' order, with exactly the planner's result. :func:`changes`
 compares a run's new corrections with the archived ones. The archive, the workers and
-the client are in :mod:`pathcorr.recompute_worker` and :mod:`pathcorr.recompute_batch`.
+the client are in :mod:`pathcorr.recompute.worker` and :mod:`pathcorr.recompute.batch`.
 """
 
 from __future__ import annotations
@@ -39,13 +39,13 @@ from estimation import (
     prepare_prior,
 )
 from pathcorr.archive.results import RECOMPUTED, Result, table_corrections
-from pathcorr.cell import Cell
-from pathcorr.correction import CorrectionModel, apply
+from pathcorr.cell.model import Cell
+from pathcorr.cell.schema import Table
+from pathcorr.correction.pipeline import Features, PointCorrections, estimation_problem
+from pathcorr.correction.point_noise import correction_covariances
+from pathcorr.correction.pointwise import CorrectionModel, apply
+from pathcorr.correction.training import PointTraining
 from pathcorr.errors import CellError, EstimationError, PlanningError, TrainingError
-from pathcorr.noise import correction_covariances
-from pathcorr.pipeline import Features, PointCorrections, estimation_problem
-from pathcorr.schema import Table
-from pathcorr.training import PointTraining
 from planner.distribute import CellPlan, distribute, plan_cell
 from planner.safety import apply_on_reject
 from planner.segment_qp import BACKENDS, bucket_size
@@ -148,7 +148,8 @@ def plan_for(cell: Cell, backend: str) -> CellPlan | None:
 def build_context(cell: Cell, training_id: str, trainings: tuple[PointTraining, ...],
                   point_names: tuple[str, ...], noise: np.ndarray, plan: CellPlan | None) -> Context:
     """The context of ``trainings`` of the points ``point_names`` on ``cell``; ``noise``
-    (N, 3, 3) from :func:`pathcorr.noise.cell_feature_noise`, ``plan`` from :func:`plan_for`."""
+    (N, 3, 3) from :func:`pathcorr.correction.point_noise.cell_feature_noise`, ``plan`` from
+    :func:`plan_for`."""
     names = tuple(p.name for p in cell.measurement.points)
     if tuple(point_names) != names:
         raise TrainingError(f"training {training_id} is of points {', '.join(point_names[:5])}, ... "

@@ -1,4 +1,4 @@
-"""Load and validate a cell file (TOML, mm and degrees) into a :class:`pathcorr.cell.Cell`.
+"""Load and validate a cell file (TOML, mm and degrees) into a :class:`pathcorr.cell.model.Cell`.
 
 The file format is documented in ``docs/cells.md``; ``cells/default.toml`` is the embedded
 default. Every error names the file and the field path: ``cells/x.toml:
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pathcorr.cell import (
+from pathcorr.cell.model import (
     CORRECTION_FRAMES,
     ON_REJECT,
     ROLES,
@@ -35,10 +35,10 @@ from pathcorr.cell import (
     WorkObjectConfig,
     nominal_tcp_on_feature,
 )
+from pathcorr.cell.schema import Table
 from pathcorr.errors import CellError, PathcorrError
 from pathcorr.geometry import DOF_NAMES, make_pose, rotation_from_kuka_abc
-from pathcorr.opw import OpwParameters
-from pathcorr.schema import Table
+from pathcorr.kinematics.opw import OpwParameters
 from pathcorr.sensor.laser import SensorSpec
 from pathcorr.sensor.sections import SECTION_KINDS, build_section, section_params
 

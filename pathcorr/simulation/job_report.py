@@ -9,8 +9,8 @@ import numpy as np
 
 from pathcorr import __version__
 from pathcorr.geometry import correction_to_mm_deg, dof_indices
-from pathcorr.job import JobResult, Score
-from pathcorr.report import table
+from pathcorr.simulation.job import JobResult, Score
+from pathcorr.texttables import table
 
 RUN_JSON_FORMAT = "pathcorr-run/1"
 

@@ -1,12 +1,12 @@
 """What runs on a dask worker in a batch recomputation: the archive I/O and the two stages.
 
-The client (:mod:`pathcorr.recompute_batch`) sends each batch of runs through two stages,
+The client (:mod:`pathcorr.recompute.batch`) sends each batch of runs through two stages,
 module-level functions that dask sends to the workers by reference, with a small
 :class:`Job` (the archive, the training, the settings, where to write):
 
 1. :func:`compute_batch`: read the batch's features, robot offsets and archived outcomes
    (:data:`RUN_ARRAYS`, :data:`OLD_ARRAYS`; never the profiles; one concurrent read per
-   batch, :func:`read_each`), recompute each run (:func:`pathcorr.recompute.recompute_run`).
+   batch, :func:`read_each`), recompute each run (:func:`pathcorr.recompute.core.recompute_run`).
    The result stays on the worker; :func:`view_batch` gives the client only each run's
    error, previous run and the tables of the ``last_good`` programs;
 2. :func:`write_batch`, on the worker that holds the batch, with the rows the client held:
@@ -16,7 +16,7 @@ module-level functions that dask sends to the workers by reference, with a small
 
 A worker keeps what depends only on (archive, cell, training, settings) -- the opened
 archives, the parsed cell, the noise characterisation, the planner's plan (every QP size
-compiled up front, :func:`pathcorr.recompute.plan_for`), the :class:`Context`
+compiled up front, :func:`pathcorr.recompute.core.plan_for`), the :class:`Context`
 (:func:`worker_context`) -- in caches of its own thread (:func:`_cached`, at most
 :data:`CACHED` per kind), so a long-lived worker builds them once. Two workers never share
 one: the caches are thread-local, and the planner's compiled QPs are not thread-safe.
@@ -47,12 +47,12 @@ from pathcorr.archive import (
 )
 from pathcorr.archive.results import OUTCOME_ARRAYS, PIPELINE, PREVIOUS_RUN, outcome_result
 from pathcorr.archive.store import Node
-from pathcorr.cell import Cell
-from pathcorr.cellfile import parse_cell
+from pathcorr.cell.loader import parse_cell
+from pathcorr.cell.model import Cell
+from pathcorr.correction.pipeline import Features
+from pathcorr.correction.point_noise import cell_feature_noise
 from pathcorr.errors import ArchiveError, CellError, PathcorrError
-from pathcorr.noise import cell_feature_noise
-from pathcorr.pipeline import Features
-from pathcorr.recompute import (
+from pathcorr.recompute.core import (
     Context,
     PartSummary,
     PointStats,

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimation import Estimate, EstimationProblem, EstimationSettings, PriorGraph, estimate, prepare_prior
-from pathcorr.cell import Cell
-from pathcorr.correction import CorrectionModel, apply
+from pathcorr.cell.model import Cell
+from pathcorr.correction.pointwise import CorrectionModel, apply
 from pathcorr.errors import EstimationError, TrainingError
 from pathcorr.features import extract_batch
 from pathcorr.geometry import correction_between, dof_indices, rotate_correction
@@ -38,7 +38,7 @@ class Features:
 class PointCorrections:
     """Per-point corrections of one run (paper eq. 7 and 8), (N, 6) each.
 
-    All in each point's training frame (see :class:`pathcorr.cell.CorrectionPoint`):
+    All in each point's training frame (see :class:`pathcorr.cell.model.CorrectionPoint`):
     ``robot_offset`` is ``x - x0`` at the triggers; rows of points whose feature was not
     found are NaN. :meth:`in_wobj` expresses a result in work-object axes.
     """
@@ -127,7 +127,7 @@ PRIOR_FLOOR = 1e-6
 def estimation_problem(cell: Cell, corrections: PointCorrections, cov: np.ndarray) -> EstimationProblem:
     """The joint estimation's input from one run's per-point corrections (training frames).
 
-    ``cov`` (N, 6, 6) is their noise (:func:`pathcorr.noise.correction_covariances`);
+    ``cov`` (N, 6, 6) is their noise (:func:`pathcorr.correction.point_noise.correction_covariances`);
     points whose feature was not found have no measurement.
     """
     points = cell.measurement.points
@@ -185,7 +185,7 @@ def process_run(
 ) -> RunResult:
     """The whole pipeline on one run: features, eq. 8, joint estimate, per-robot tables.
 
-    ``model`` and ``cov`` (N, 6, 6; :func:`pathcorr.noise.correction_covariances`) come from
+    ``model`` and ``cov`` (N, 6, 6; :func:`pathcorr.correction.point_noise.correction_covariances`) come from
     the trainings; ``distribute`` turns the estimate into the per-program tables (the
     planner; none without application programs). Give ``features`` instead of ``profiles``
     to start from already extracted features (batch recomputation). ``prior_for(problem)``

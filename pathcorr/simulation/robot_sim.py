@@ -19,7 +19,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from pathcorr.cell import ApplicationProgram, Cell
+from pathcorr.cell.model import ApplicationProgram, Cell
+from pathcorr.correction.training import training_offsets
 from pathcorr.errors import CellError
 from pathcorr.geometry import (
     apply_correction,
@@ -34,10 +35,9 @@ from pathcorr.interface import messages as m
 from pathcorr.interface.client import Client, RequestFailed
 from pathcorr.interface.codec import BUSY_RETRY_S
 from pathcorr.interface.errors import ErrorCode
-from pathcorr.report import table
 from pathcorr.simulation.runs import plan_measurement, run_truth
 from pathcorr.simulation.truth import Truth
-from pathcorr.training import training_offsets
+from pathcorr.texttables import table
 
 APPLIED = (m.CorrectionStatus.OK, m.CorrectionStatus.CLIPPED, m.CorrectionStatus.PREDICTED)
 """Row states a robot applies; it treats the others as rejected (docs/protocol.md)."""

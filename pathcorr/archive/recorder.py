@@ -23,9 +23,9 @@ from pathcorr.archive.records import (
 )
 from pathcorr.archive.results import PIPELINE, outcome_result
 from pathcorr.archive.store import ArchiveStore
-from pathcorr.cell import Cell
-from pathcorr.pipeline import RunResult
-from pathcorr.training import PointTraining
+from pathcorr.cell.model import Cell
+from pathcorr.correction.pipeline import RunResult
+from pathcorr.correction.training import PointTraining
 
 
 class StationArchive:

@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pathcorr.correction.training import PointTraining
 from pathcorr.errors import EstimationError
 from pathcorr.geometry import dof_indices
-from pathcorr.training import PointTraining
 
 
 def _check_shape(name: str, a: np.ndarray, expected: tuple[int, ...], meaning: str) -> None:

@@ -15,14 +15,14 @@ from typing import Protocol
 import numpy as np
 
 from estimation import EstimationSettings
-from pathcorr.cell import Cell
-from pathcorr.correction import CorrectionModel
+from pathcorr.cell.model import Cell
+from pathcorr.correction.pipeline import PriorCache, RunResult, process_run
+from pathcorr.correction.point_noise import cell_feature_noise, correction_covariances
+from pathcorr.correction.pointwise import CorrectionModel
+from pathcorr.correction.training import PointTraining, train_from_samples
 from pathcorr.errors import ProtocolError
 from pathcorr.features import extract
 from pathcorr.interface.errors import ErrorCode
-from pathcorr.noise import cell_feature_noise, correction_covariances
-from pathcorr.pipeline import PriorCache, RunResult, process_run
-from pathcorr.training import PointTraining, train_from_samples
 from planner.distribute import CellPlan, distribute, plan_cell
 
 

@@ -1,6 +1,6 @@
 """The cell model: frozen, validated, SI-unit values of everything a cell file describes.
 
-A :class:`Cell` is built by :func:`pathcorr.cellfile.load_cell` from a TOML file (mm and
+A :class:`Cell` is built by :func:`pathcorr.cell.loader.load_cell` from a TOML file (mm and
 degrees there); everything here is in metres, radians and seconds. Poses are 4x4 arrays
 named ``T_a_b``. Nothing here does I/O.
 """
@@ -14,8 +14,8 @@ import numpy as np
 
 from pathcorr.errors import CellError, unknown_choice
 from pathcorr.geometry import frame_along, make_pose, rot_x, rot_y, rot_z
-from pathcorr.opw import OpwParameters
-from pathcorr.robot import Robot
+from pathcorr.kinematics.opw import OpwParameters
+from pathcorr.kinematics.robot import Robot
 from pathcorr.sensor.laser import SensorSpec
 from pathcorr.sensor.sections import Section
 
@@ -304,7 +304,7 @@ def nominal_tcp_on_feature(
 
 
 def build_robot(config: RobotConfig) -> Robot:
-    """The nominal kinematic model (:class:`pathcorr.robot.Robot`) of a robot of the cell."""
+    """The nominal kinematic model (:class:`pathcorr.kinematics.robot.Robot`) of a robot of the cell."""
     if isinstance(config.kinematics, UrdfKinematics):
         return Robot.from_urdf(config.kinematics.path, config.kinematics.tip_frame, name=config.name)
     return Robot.from_opw(config.kinematics, name=config.name)
