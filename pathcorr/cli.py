@@ -74,8 +74,9 @@ def _archive_job(result, path: str) -> str:
     from datetime import UTC, datetime
     from pathlib import Path
 
-    from pathcorr.archive import archive_job, open_archive
+    from pathcorr.archive import open_archive
     from pathcorr.errors import CellError
+    from pathcorr.simulation.job_archive import archive_job
 
     try:
         text = Path(result.cell.source).read_text(encoding="utf-8")

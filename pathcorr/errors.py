@@ -47,6 +47,22 @@ class ProtocolError(PathcorrError):
         self.code = code
 
 
+class StationError(PathcorrError):
+    """A station request that is not legal now, or names what the station does not have."""
+
+
+class UnknownPointError(StationError):
+    """The request names a correction point the measurement program does not have."""
+
+
+class OutOfOrderError(StationError):
+    """The request is not legal in the station's current step (training, run, idle)."""
+
+
+class NoRunError(StationError):
+    """No finished measurement run is available yet."""
+
+
 class ArchiveError(PathcorrError):
     """An archive is unreadable, of an unknown format version, or damaged."""
 

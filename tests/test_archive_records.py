@@ -21,7 +21,6 @@ from pathcorr.archive import (
     RunRecord,
     TrainingRecord,
     add_result,
-    archive_job,
     list_runs,
     open_archive,
     read_cell,
@@ -38,6 +37,7 @@ from pathcorr.archive import (
 from pathcorr.correction.pointwise import CorrectionModel, apply
 from pathcorr.correction.training import train_from_samples
 from pathcorr.errors import ArchiveError
+from pathcorr.simulation.job_archive import archive_job
 
 TIME = "2026-05-01T10:00:00Z"
 

@@ -18,12 +18,13 @@ from distributed import Client, LocalCluster
 
 from estimation import EstimationSettings
 from estimation.marginals import JointBlocks
-from pathcorr.archive import archive_job, list_runs, open_archive, read_run, read_training
+from pathcorr.archive import list_runs, open_archive, read_run, read_training
 from pathcorr.archive.results import OUTCOME_ARRAYS, PIPELINE, read_tables
 from pathcorr.cli import RUNS_FAILED, main
 from pathcorr.errors import ArchiveError
 from pathcorr.recompute.batch import _holds, recompute
 from pathcorr.recompute.core import RecomputeSettings, hold, result_name
+from pathcorr.simulation.job_archive import archive_job
 from planner.distribute import distribute, plan_cell
 
 OWN = result_name(None, RecomputeSettings())

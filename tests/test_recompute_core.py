@@ -264,7 +264,7 @@ def test_tables_without_poses_round_trip(job):
 
 
 def test_archive_job_writes_the_pipeline_outcome(job, tmp_path):
-    from pathcorr.archive import archive_job
+    from pathcorr.simulation.job_archive import archive_job
 
     archive = open_archive(tmp_path / "a", mode="a")
     archive_job(archive, job, Path(job.cell.source).read_text(encoding="utf-8"), TIME, "sim-1", "sim-seed1")

@@ -13,7 +13,7 @@ import hashlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import zarr
@@ -21,14 +21,10 @@ import zarr
 from pathcorr import __version__
 from pathcorr.archive.store import COMPLETE, INCOMPLETE, ArchiveStore, Node, check_name, jsonable
 from pathcorr.cell.model import Cell
-from pathcorr.correction.pipeline import Features, PointCorrections
+from pathcorr.correction.pipeline import Features, PointCorrections, RawRun
 from pathcorr.correction.training import PointTraining, TrainingSamples
 from pathcorr.errors import ArchiveError
 from pathcorr.geometry import dof_indices
-from pathcorr.simulation.runs import RawRun
-
-if TYPE_CHECKING:
-    from pathcorr.simulation.job import JobResult
 
 Result = Node
 """A later stage's result for a run (joint estimate, tables sent, ...): named arrays + attrs."""
@@ -431,25 +427,3 @@ def list_runs(archive: ArchiveStore) -> tuple[RunInfo, ...]:
             return datetime.min.replace(tzinfo=UTC), i.run_id
 
     return tuple(sorted(infos, key=key))
-
-
-def archive_job(archive: ArchiveStore, result: JobResult, cell_text: str, time: str | datetime,
-                run_id: str, workobject_id: str) -> tuple[str, str]:
-    """Archive a simulated job: its cell (text as loaded), its training and its run.
-
-    The run carries the job's joint estimate and correction tables as its result
-    ``pipeline`` (:mod:`pathcorr.archive.results`). Returns the (cell id, training id); the
-    settings record the seed and the motion mode.
-    """
-    from pathcorr.archive.results import PIPELINE, outcome_result  # results.py builds on this module
-
-    cell = result.cell
-    settings = {"source": "simulator", "seed": result.seed, "motion": result.mode}
-    cell_id = write_cell(archive, CellRecord(cell.name, cell.source, cell_text))
-    training_id = write_training(archive, TrainingRecord.from_cell(
-        cell, result.trainings, time, cell_id, settings=settings))
-    write_run(archive, RunRecord.from_raw(run_id, time, workobject_id, cell, result.raw, result.corrections,
-                                          training_id=training_id, cell_id=cell_id, settings=settings,
-                                          results={PIPELINE: outcome_result(result.run.estimate,
-                                                                            result.run.tables)}))
-    return cell_id, training_id

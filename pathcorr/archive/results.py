@@ -33,12 +33,10 @@ import numpy as np
 from estimation import Estimate, EstimationProblem
 from estimation.marginals import JointBlocks
 from estimation.prior import build_chain
-from pathcorr.archive.records import software_versions
-from pathcorr.archive.store import Node, jsonable
+from pathcorr.archive.records import Result, software_versions
+from pathcorr.archive.store import jsonable
 from pathcorr.errors import ArchiveError
 from planner.table import CorrectionRow, CorrectionTable
-
-Result = Node
 
 PIPELINE = "pipeline"
 """Name of the result holding what production made of a run (estimate and tables)."""

@@ -50,7 +50,7 @@ def default_cell_path() -> Path:
     try:
         return Path(str(resources.files("pathcorr._cells") / DEFAULT_CELL))
     except ModuleNotFoundError:
-        return Path(__file__).resolve().parents[1] / "cells" / DEFAULT_CELL
+        return Path(__file__).resolve().parents[2] / "cells" / DEFAULT_CELL
 
 
 def load_cell(path: str | Path | None = None) -> Cell:

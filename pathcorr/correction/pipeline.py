@@ -21,6 +21,21 @@ from pathcorr.geometry import correction_between, dof_indices, rotate_correction
 
 
 @dataclass(frozen=True)
+class RawRun:
+    """One measurement run as a cell reports it (no truth inside): the pipeline's input.
+
+    ``profiles`` (N, n, 2) [y, z] m in the sensor frame; ``T_wobj_tcp`` (N, 4, 4) the
+    reported sensor-TCP poses at the triggers (nominal wobj frame); ``trigger_time`` (N,) s;
+    ``motion_time`` s of the whole program.
+    """
+
+    profiles: np.ndarray
+    T_wobj_tcp: np.ndarray
+    trigger_time: np.ndarray
+    motion_time: float
+
+
+@dataclass(frozen=True)
 class Features:
     """Feature values of the N correction points of a run.
 
@@ -77,12 +92,6 @@ def extract_features(cell: Cell, profiles: np.ndarray) -> Features:
     return Features(values, ok, tuple(reason), rms)
 
 
-def correct_run(cell: Cell, model: CorrectionModel, profiles: np.ndarray,
-                T_wobj_tcp_reported: np.ndarray) -> PointCorrections:
-    """Corrections of one run from its profiles (N, n, 2) and reported TCP poses (N, 4, 4)."""
-    return correct_features(cell, model, extract_features(cell, profiles), T_wobj_tcp_reported)
-
-
 def correct_features(cell: Cell, model: CorrectionModel, features: Features,
                      T_wobj_tcp_reported: np.ndarray) -> PointCorrections:
     """Corrections of one run from its features and reported TCP poses (N, 4, 4).
@@ -110,14 +119,16 @@ class PriorCache:
         self._prior: PriorGraph | None = None
 
     def __call__(self, problem: EstimationProblem) -> PriorGraph:
-        if self._prior is not None:
+        prior = self._prior  # read once: another thread may replace it meanwhile
+        if prior is not None:
             try:
-                self._prior.check(problem)
-                return self._prior
+                prior.check(problem)
+                return prior
             except EstimationError:
                 pass
-        self._prior = prepare_prior(problem)
-        return self._prior
+        prior = prepare_prior(problem)
+        self._prior = prior
+        return prior
 
 
 PRIOR_FLOOR = 1e-6

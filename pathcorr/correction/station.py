@@ -20,9 +20,8 @@ from pathcorr.correction.pipeline import PriorCache, RunResult, process_run
 from pathcorr.correction.point_noise import cell_feature_noise, correction_covariances
 from pathcorr.correction.pointwise import CorrectionModel
 from pathcorr.correction.training import PointTraining, train_from_samples
-from pathcorr.errors import ProtocolError
+from pathcorr.errors import NoRunError, OutOfOrderError, UnknownPointError
 from pathcorr.features import extract
-from pathcorr.interface.errors import ErrorCode
 from planner.distribute import CellPlan, distribute, plan_cell
 
 
@@ -34,10 +33,6 @@ class SensorSource(Protocol):
 
     def run_profiles(self, triggers: np.ndarray) -> np.ndarray:
         """The profiles (N, n, 2) of a finished measurement run, by trigger counter (N,)."""
-
-
-def _error(code: ErrorCode, message: str) -> ProtocolError:
-    return ProtocolError(message, code=int(code))
 
 
 @dataclass
@@ -56,8 +51,9 @@ class Station:
     """Trainings, runs and corrections of one cell, shared by all robot sessions.
 
     Point numbers are 0-based indices into the measurement program here (the protocol's
-    1-based numbers are converted at the server). Errors are :class:`ProtocolError` with
-    the protocol's error code, so the server can answer them as they are.
+    1-based numbers are converted at the server). Refused requests raise the station's own
+    :class:`~pathcorr.errors.StationError` subclasses (unknown point, out of order, no run);
+    the robot interface maps them to its error codes (:func:`pathcorr.interface.hub.refusal`).
     """
 
     def __init__(self, cell: Cell, sensor: SensorSource, settings: EstimationSettings | None = None,
@@ -80,15 +76,8 @@ class Station:
     def _point(self, point: int) -> int:
         n = len(self.cell.measurement.points)
         if not 0 <= point < n:
-            raise _error(ErrorCode.UNKNOWN_POINT, f"point index {point} outside 0..{n - 1}")
+            raise UnknownPointError(f"point index {point} outside 0..{n - 1}")
         return point
-
-    def point_index(self, name: str) -> int:
-        """Index of the correction point called ``name``."""
-        names = [p.name for p in self.cell.measurement.points]
-        if name not in names:
-            raise _error(ErrorCode.UNKNOWN_POINT, f"unknown correction point {name!r}")
-        return names.index(name)
 
     def train_begin(self, point: int) -> None:
         """Start training ``point``: the samples that follow belong to it."""
@@ -97,7 +86,7 @@ class Station:
     def measure_at(self, offset: np.ndarray) -> np.ndarray:
         """One training sample at ``offset`` (6,) m/rad, training frame; returns its features."""
         if self._training is None:
-            raise _error(ErrorCode.OUT_OF_ORDER, "MEASURE_AT outside a training")
+            raise OutOfOrderError("MEASURE_AT outside a training")
         i = self._training.point
         kind = self.cell.workobject.feature(self.cell.measurement.points[i].feature).section.kind
         values = extract(self.sensor.training_profile(i, offset), kind).values
@@ -108,7 +97,7 @@ class Station:
     def train_end(self) -> PointTraining:
         """Fit S and J from the samples (paper sec. 3) and keep the training of the point."""
         if self._training is None:
-            raise _error(ErrorCode.OUT_OF_ORDER, "TRAIN_END outside a training")
+            raise OutOfOrderError("TRAIN_END outside a training")
         t, self._training = self._training, None
         point = self.cell.measurement.points[t.point]
         sigma = np.sqrt(np.diagonal(self.feature_noise[t.point]))
@@ -137,14 +126,14 @@ class Station:
         points = self.cell.measurement.points
         missing = [p.name for p, t in zip(points, self.trainings, strict=True) if t is None]
         if missing:
-            raise _error(ErrorCode.OUT_OF_ORDER, f"points not trained yet: {', '.join(missing[:8])}")
+            raise OutOfOrderError(f"points not trained yet: {', '.join(missing[:8])}")
         self._run = _Collecting(workobject=workobject)
         return len(self.runs) + 1
 
     def measure_point(self, point: int, T_wobj_tcp_reported: np.ndarray, trigger: int) -> None:
         """The robot passed ``point`` and reported its pose (4, 4) at trigger ``trigger``."""
         if self._run is None:
-            raise _error(ErrorCode.OUT_OF_ORDER, "MEASURE_POINT outside a measurement run")
+            raise OutOfOrderError("MEASURE_POINT outside a measurement run")
         i = self._point(point)
         self._run.reported[i] = np.asarray(T_wobj_tcp_reported, dtype=float)
         self._run.triggers[i] = int(trigger)
@@ -152,12 +141,12 @@ class Station:
     def run_end(self) -> RunResult:
         """Finish the run: profiles from the sensor, then the whole correction pipeline."""
         if self._run is None:
-            raise _error(ErrorCode.OUT_OF_ORDER, "RUN_END outside a measurement run")
+            raise OutOfOrderError("RUN_END outside a measurement run")
         run = self._run
         points = self.cell.measurement.points
         missing = [p.name for i, p in enumerate(points) if i not in run.reported]
         if missing:  # the run stays open: the robot can still send them
-            raise _error(ErrorCode.OUT_OF_ORDER, f"run ended without points {', '.join(missing[:8])}")
+            raise OutOfOrderError(f"run ended without points {', '.join(missing[:8])}")
         self._run = None
         triggers = np.array([run.triggers[i] for i in range(len(points))])
         profiles = self.sensor.run_profiles(triggers)
@@ -176,5 +165,5 @@ class Station:
     def last_run(self) -> RunResult:
         """The last finished run; NO_RUN error if there is none."""
         if not self.runs:
-            raise _error(ErrorCode.NO_RUN, "no finished measurement run yet")
+            raise NoRunError("no finished measurement run yet")
         return self.runs[-1]

@@ -21,21 +21,27 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
 from pathcorr import __version__
 from pathcorr.cell.model import ApplicationProgram, CorrectionPoint
 from pathcorr.correction.station import Station
-from pathcorr.errors import CellError, PathcorrError, ProtocolError, unknown_choice
+from pathcorr.errors import (
+    CellError,
+    NoRunError,
+    OutOfOrderError,
+    PathcorrError,
+    ProtocolError,
+    StationError,
+    UnknownPointError,
+    unknown_choice,
+)
 from pathcorr.geometry import correction_from_mm_deg, correction_to_mm_deg, pose_from_kuka, rotate_correction
 from pathcorr.interface import messages as m
 from pathcorr.interface.codec import MAX_PAYLOAD
 from pathcorr.interface.errors import ErrorCode
-
-if TYPE_CHECKING:
-    from pathcorr.interface.session import Session
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +62,16 @@ Background = Callable[[Work, Done], None]
 """``background(work, done)``: run ``work()`` off the caller, then ``done(result or exception)``."""
 
 
+class Session(Protocol):
+    """What the hub needs of a robot's session (:class:`pathcorr.interface.session.Session`):
+    an owner token that names its peer and client in the log, and whose state the hub resets
+    when another session takes its training or run over."""
+
+    peer: str
+    client: str
+    state: m.SessionState
+
+
 def run_inline(work: Work, done: Done) -> None:
     """The :data:`Background` that runs the work at once (tests, the pure layer)."""
     try:
@@ -69,6 +85,19 @@ def run_inline(work: Work, done: Done) -> None:
 def refuse(code: ErrorCode, message: str) -> ProtocolError:
     """The :class:`ProtocolError` of ``code`` with ``message`` (answered as an ERROR reply)."""
     return ProtocolError(message, int(code))
+
+
+STATION_CODES: dict[type[StationError], ErrorCode] = {
+    UnknownPointError: ErrorCode.UNKNOWN_POINT,
+    OutOfOrderError: ErrorCode.OUT_OF_ORDER,
+    NoRunError: ErrorCode.NO_RUN,
+}
+"""The protocol's error code of each refusal of the station."""
+
+
+def refusal(exc: StationError) -> ProtocolError:
+    """The station's refusal ``exc`` as the protocol's error (INTERNAL for an unmapped kind)."""
+    return refuse(STATION_CODES.get(type(exc), ErrorCode.INTERNAL), str(exc))
 
 
 def resolve_point(point_no: int, name: str, names: list[str], where: str) -> int:
@@ -212,7 +241,7 @@ class Hub:
         t = self._own_training(session, "MEASURE_AT")
         try:
             self.station.measure_at(training_offset(self.cell.measurement.points[t.point], offset))
-        except ProtocolError:
+        except (ProtocolError, StationError):
             raise
         except PathcorrError as exc:
             t.failed.append(str(exc))
@@ -227,7 +256,7 @@ class Hub:
         if not failed:
             try:
                 training = self.station.train_end()
-            except ProtocolError:
+            except (ProtocolError, StationError):
                 raise
             except PathcorrError as exc:
                 failed = str(exc)

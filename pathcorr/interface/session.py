@@ -13,11 +13,11 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 
-from pathcorr.errors import PathcorrError, ProtocolError, unknown_choice
+from pathcorr.errors import PathcorrError, ProtocolError, StationError, unknown_choice
 from pathcorr.interface import messages as m
 from pathcorr.interface.codec import Frame, FrameDecoder, encode, error_reply
 from pathcorr.interface.errors import DecodeError, ErrorCode
-from pathcorr.interface.hub import MEASURE_PROGRAM, SERVER_NAME, Hub, refuse, resolve_point
+from pathcorr.interface.hub import MEASURE_PROGRAM, SERVER_NAME, Hub, refusal, refuse, resolve_point
 
 log = logging.getLogger(__name__)
 
@@ -84,6 +84,8 @@ class Session:
             reply = _HANDLERS[msg.TYPE](self, msg)
         except ProtocolError as exc:
             return error_reply(exc, msg.TYPE)
+        except StationError as exc:
+            return error_reply(refusal(exc), msg.TYPE)
         except PathcorrError as exc:
             return error_reply(refuse(ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}"), msg.TYPE)
         except Exception as exc:  # a server bug must not end the session: answer and log it

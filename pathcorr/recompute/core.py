@@ -32,16 +32,13 @@ import numpy as np
 from estimation import (
     ROBUST_LOSSES,
     Estimate,
-    EstimationProblem,
     EstimationSettings,
-    PriorGraph,
     estimate,
-    prepare_prior,
 )
 from pathcorr.archive.results import RECOMPUTED, Result, table_corrections
 from pathcorr.cell.model import Cell
 from pathcorr.cell.schema import Table
-from pathcorr.correction.pipeline import Features, PointCorrections, estimation_problem
+from pathcorr.correction.pipeline import Features, PointCorrections, PriorCache, estimation_problem
 from pathcorr.correction.point_noise import correction_covariances
 from pathcorr.correction.pointwise import CorrectionModel, apply
 from pathcorr.correction.training import PointTraining
@@ -121,13 +118,8 @@ class Context:
     R_wobj_train: np.ndarray
     plan: CellPlan | None
     held: tuple[str, ...]
-    _prior: list[PriorGraph] = field(default_factory=list, repr=False)
-
-    def prior(self, problem: EstimationProblem) -> PriorGraph:
-        """The estimation's program-only graph, built from the first problem (the cell fixes it)."""
-        if not self._prior:
-            self._prior.append(prepare_prior(problem))
-        return self._prior[0]
+    prior: PriorCache = field(default_factory=PriorCache, repr=False)
+    """The estimation's program-only graph, checked against every run's problem."""
 
 
 def segment_sizes(cell: Cell) -> tuple[int, ...]:

@@ -20,26 +20,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pathcorr.cell.model import Cell, RobotConfig, build_robot
+from pathcorr.correction.pipeline import RawRun
 from pathcorr.geometry import apply_correction, dof_indices, inverse, rotate_correction
 from pathcorr.kinematics.robot import Robot
 from pathcorr.sensor.laser import simulate_profile, simulate_profiles
 from pathcorr.simulation.motion import FlyByPath
 from pathcorr.simulation.truth import Truth
-
-
-@dataclass(frozen=True)
-class RawRun:
-    """One measurement run as a cell reports it (no truth inside).
-
-    ``profiles`` (N, n, 2) [y, z] m in the sensor frame; ``T_wobj_tcp`` (N, 4, 4) the
-    reported sensor-TCP poses at the triggers (nominal wobj frame); ``trigger_time`` (N,) s;
-    ``motion_time`` s of the whole program.
-    """
-
-    profiles: np.ndarray
-    T_wobj_tcp: np.ndarray
-    trigger_time: np.ndarray
-    motion_time: float
 
 
 @dataclass(frozen=True)
