@@ -157,13 +157,6 @@ def at_tcp(req, corrections: np.ndarray) -> np.ndarray:
     return np.einsum("qij,qj->qi", req.lever, corrections)
 
 
-def rms(values: np.ndarray) -> float:
-    """Root mean square of the finite values."""
-    v = np.asarray(values, dtype=float)
-    v = v[np.isfinite(v)]
-    return float(np.sqrt(np.mean(v**2))) if v.size else float("nan")
-
-
 def eq8_at(cell, corrections, req, interpolate: bool) -> np.ndarray:
     """The per-point eq. 8 corrections (wobj axes) carried to the application points' TCPs:
     the nearest measured correction point's on the same feature, or linear interpolation

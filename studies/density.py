@@ -19,6 +19,7 @@ import numpy as np
 
 from pathcorr.cell.loader import load_cell
 from pathcorr.simulation.montecarlo import monte_carlo
+from pathcorr.stats import rms
 from planner.points import (
     evaluate,
     even_positions,
@@ -37,7 +38,6 @@ from studies.common import (
     new_figure,
     plain_log_axes,
     progress,
-    rms,
     stack_needed,
     study_cli,
 )

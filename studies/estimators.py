@@ -17,6 +17,7 @@ import numpy as np
 from estimation import EstimationSettings, estimate
 from pathcorr.cell.loader import load_cell
 from pathcorr.simulation.montecarlo import MonteCarlo, monte_carlo
+from pathcorr.stats import rms
 from planner.points import requirements
 from studies.common import (
     StudyResult,
@@ -28,7 +29,6 @@ from studies.common import (
     new_figure,
     plain_log_axes,
     progress,
-    rms,
     stack_needed,
     study_cli,
 )

@@ -23,6 +23,7 @@ from pathcorr.geometry import apply_correction, correction_between, rotate_corre
 from pathcorr.simulation.montecarlo import monte_carlo
 from pathcorr.simulation.runs import Mover
 from pathcorr.simulation.truth import draw_robots
+from pathcorr.stats import rms
 from planner.distribute import distribute, plan_cell
 from planner.points import requirements
 from studies.common import (
@@ -33,7 +34,6 @@ from studies.common import (
     judged_error,
     new_figure,
     progress,
-    rms,
     stack_needed,
     study_cli,
 )

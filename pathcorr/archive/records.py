@@ -25,6 +25,7 @@ from pathcorr.correction.pipeline import Features, PointCorrections, RawRun
 from pathcorr.correction.training import PointTraining, TrainingSamples
 from pathcorr.errors import ArchiveError
 from pathcorr.geometry import dof_indices
+from pathcorr.stats import rms
 
 Result = Node
 """A later stage's result for a run (joint estimate, tables sent, ...): named arrays + attrs."""
@@ -172,7 +173,7 @@ def correction_summary(eq8: np.ndarray) -> dict[str, Any]:
     out: dict[str, Any] = {"corrected": len(rows)}
     for part, norm in (("translation", np.linalg.norm(rows[:, :3], axis=1)),
                        ("rotation", np.linalg.norm(rows[:, 3:], axis=1))):
-        out[f"rms_{part}"] = float(np.sqrt(np.mean(norm**2))) if len(rows) else None
+        out[f"rms_{part}"] = rms(norm) if len(rows) else None
         out[f"max_{part}"] = float(norm.max()) if len(rows) else None
     return out
 

@@ -43,6 +43,7 @@ from pathcorr.correction.point_noise import correction_covariances
 from pathcorr.correction.pointwise import CorrectionModel, apply
 from pathcorr.correction.training import PointTraining
 from pathcorr.errors import CellError, EstimationError, PlanningError, TrainingError
+from pathcorr.stats import rms
 from planner.distribute import CellPlan, distribute, plan_cell
 from planner.safety import apply_on_reject
 from planner.segment_qp import BACKENDS, bucket_size
@@ -252,7 +253,7 @@ def summarise(c: Change) -> PartSummary:
     n = int(ok.sum())
     t, r = c.d_translation[ok], c.d_rotation[ok]
     return PartSummary(c.part, c.robot, n, float(t.max()) if n else np.nan,
-                       float(np.sqrt(np.mean(t**2))) if n else np.nan, float(r.max()) if n else np.nan,
+                       rms(t), float(r.max()) if n else np.nan,
                        c.changed)
 
 

@@ -19,6 +19,7 @@ from pathcorr.simulation.apply import applied_errors
 from pathcorr.simulation.controller import measure, train_station
 from pathcorr.simulation.runs import RawRun, RunTruth, run_truth
 from pathcorr.simulation.sensor_source import SimulatedSensor
+from pathcorr.stats import rms
 
 NONLINEAR_POSITION = 1e-4
 """Linearity residual (m) of a position feature above which a training is flagged nonlinear."""
@@ -45,7 +46,6 @@ def score(error: np.ndarray) -> Score:
     e = error[np.all(np.isfinite(error), axis=1)]
     t = np.linalg.norm(e[:, :3], axis=1)
     r = np.linalg.norm(e[:, 3:], axis=1)
-    rms = lambda v: float(np.sqrt(np.mean(v**2))) if len(v) else float("nan")  # noqa: E731
     mx = lambda v: float(np.max(v)) if len(v) else float("nan")  # noqa: E731
     return Score(rms(t), mx(t), rms(r), mx(r), len(e))
 

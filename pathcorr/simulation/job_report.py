@@ -10,6 +10,7 @@ import numpy as np
 from pathcorr import __version__
 from pathcorr.geometry import correction_to_mm_deg, dof_indices
 from pathcorr.simulation.job import JobResult, Score
+from pathcorr.stats import rms
 from pathcorr.texttables import table
 
 RUN_JSON_FORMAT = "pathcorr-run/1"
@@ -90,9 +91,8 @@ def robot_table(result: JobResult) -> str:
         err = np.linalg.norm(result.applied[program.name], axis=1)
         err = err[np.isfinite(err)]
         sigma = np.array([r.sigma for r in tab.rows if r.sigma > 0])
-        rms = (lambda v: float(np.sqrt(np.mean(v**2))) * 1e3 if len(v) else float("nan"))  # noqa: E731
         rows.append([program.name, program.robot, tab.frame, tab.vendor, len(tab.rows),
-                     _status_counts(tab), rms(sigma), rms(err),
+                     _status_counts(tab), rms(sigma) * 1e3, rms(err) * 1e3,
                      float(err.max() * 1e3) if len(err) else float("nan"),
                      result.cell.robot(program.robot).process_tolerance * 1e3])
     return table(["program", "robot", "frame", "vendor", "points", "statuses",

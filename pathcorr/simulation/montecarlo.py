@@ -22,6 +22,7 @@ from pathcorr.simulation.controller import measure, train_station
 from pathcorr.simulation.runs import RunTruth, run_truth
 from pathcorr.simulation.sensor_source import SimulatedSensor
 from pathcorr.simulation.truth import draw_truth
+from pathcorr.stats import rms
 
 
 def _to_training(cell: Cell, c_wobj: np.ndarray) -> np.ndarray:
@@ -98,9 +99,8 @@ class MonteCarlo:
     @staticmethod
     def rms(error: np.ndarray, where: np.ndarray | None = None) -> float:
         """RMS translation error (m) over runs and points (per point the norm over DOFs)."""
-        e2 = np.sum(error[..., :3] ** 2, axis=-1)
-        e2 = e2[np.isfinite(e2)] if where is None else e2[where & np.isfinite(e2)]
-        return float(np.sqrt(np.mean(e2)))
+        norm = np.linalg.norm(error[..., :3], axis=-1)
+        return rms(norm if where is None else norm[where])
 
     @staticmethod
     def rms_of_variance(variance: np.ndarray, where: np.ndarray | None = None) -> float:

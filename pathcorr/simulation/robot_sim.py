@@ -37,6 +37,7 @@ from pathcorr.interface.codec import BUSY_RETRY_S
 from pathcorr.interface.errors import ErrorCode
 from pathcorr.simulation.runs import plan_measurement, run_truth
 from pathcorr.simulation.truth import Truth
+from pathcorr.stats import rms
 from pathcorr.texttables import table
 
 APPLIED = (m.CorrectionStatus.OK, m.CorrectionStatus.CLIPPED, m.CorrectionStatus.PREDICTED)
@@ -192,11 +193,6 @@ def application_robot(client: Client, cell: Cell, robot: str, truth: Truth, work
                        reports, client.attempts, time.monotonic() - start)
 
 
-def _rms(v: np.ndarray) -> float:
-    v = v[np.isfinite(v)]
-    return float(np.sqrt(np.mean(v**2))) if len(v) else float("nan")
-
-
 def _max(v: np.ndarray) -> float:
     v = v[np.isfinite(v)]
     return float(v.max()) if len(v) else float("nan")
@@ -219,8 +215,8 @@ def report_text(report: RobotReport) -> str:
         parts += ["", f"program {p.program}: {len(p.rows)} rows in frame {p.frame} "
                       f"({', '.join(f'{k} {v}' for k, v in sorted(counts.items()))})",
                   table(["error vs truth", "rms [mm]", "max [mm]", "rms [deg]", "max [deg]"],
-                        [["uncorrected", _rms(b_mm), _max(b_mm), _rms(b_deg), _max(b_deg)],
-                         ["corrected", _rms(a_mm), _max(a_mm), _rms(a_deg), _max(a_deg)]]),
+                        [["uncorrected", rms(b_mm), _max(b_mm), rms(b_deg), _max(b_deg)],
+                         ["corrected", rms(a_mm), _max(a_mm), rms(a_deg), _max(a_deg)]]),
                   "",
                   table(["point", "status", "dX [mm]", "dY [mm]", "dZ [mm]", "dRX [deg]", "dRY [deg]",
                          "dRZ [deg]", "sigma [mm]", "before [mm]", "after [mm]"],
