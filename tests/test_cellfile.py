@@ -331,7 +331,7 @@ MALFORMED: list[tuple[str, str, object, str, str]] = [
     ("unknown nested key", "robots.weld1.accuracy.repeat_mm", 0.1, "",
      "unknown key; valid keys here: absolute_mm, repeatability_mm"),
     ("unknown key in a series", "programs.measure.series[0].prefx", "S", "",
-     "unknown key; valid keys here: "),
+     "unknown key; did you mean 'prefix'? valid keys here: "),
     ("unknown robot in program", "programs.weld.robot", "weld9", "",
      "expected one of weld1, clean1, inspect1, meas, got 'weld9'"),
     ("unknown sensor robot", "sensor.robot", "nobody", "",
@@ -379,7 +379,8 @@ MALFORMED: list[tuple[str, str, object, str, str]] = [
      "programs.measure.points[0].at_mm",
      f"expected a position within the feature's {LENGTH_MM['sill']:.1f} mm, got "),
     ("to_mm beyond the feature", "programs.weld.series[0].to_mm", LENGTH_MM["sill"] + 1.0, "",
-     f"expected a value in from_mm..{LENGTH_MM['sill']:.1f}, got "),
+     "expected a value from from_mm (30.0 mm) to the feature's length ("
+     f"{round(LENGTH_MM['sill'], 5)} mm), got "),
     ("count zero", "programs.measure.series[0].count", 0, "", "expected an integer >= 1, got 0"),
     ("count not integer", "programs.measure.series[0].count", 2.5, "",
      "expected an integer, got 2.5"),

@@ -215,12 +215,12 @@ def test_settings_files(tmp_path, text, expected):
     ("[estimation]\nmax_iterations = 2.5\n", EstimationError,
      "s.toml: estimation.max_iterations: expected an integer"),
     ("[estimation]\ntoll = 1e-3\n", EstimationError,
-     "s.toml: estimation.toll: unknown key; valid keys here: max_iterations, outlier_threshold, robust, "
-     "robust_k, tol"),
+     "s.toml: estimation.toll: unknown key; did you mean 'tol'\\? valid keys here: max_iterations, "
+     "outlier_threshold, robust, robust_k, tol"),
     ("[planning]\nbackend = 'osqp'\n", PlanningError,
      "s.toml: planning.backend: expected one of cvxpy, clarabel"),
     ("[estimaton]\n", EstimationError,
-     "s.toml: estimaton: unknown key; valid keys here: estimation, planning"),
+     "s.toml: estimaton: unknown key; did you mean 'estimation'\\? valid keys here: estimation, planning"),
     ("[estimation\n", EstimationError, "s.toml: not valid TOML"),
 ])
 def test_settings_errors_name_the_file_and_key(tmp_path, text, error, message):

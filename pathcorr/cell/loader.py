@@ -35,7 +35,7 @@ from pathcorr.cell.model import (
     WorkObjectConfig,
     nominal_tcp_on_feature,
 )
-from pathcorr.cell.schema import Table
+from pathcorr.cell.schema import Table, show
 from pathcorr.errors import CellError, PathcorrError
 from pathcorr.geometry import DOF_NAMES, make_pose, rotation_from_kuka_abc
 from pathcorr.kinematics.opw import OpwParameters
@@ -259,7 +259,8 @@ def _positions(t: Table, wobj: WorkObjectConfig) -> tuple[list[Entry], list[Tabl
         start = s.number("from_mm", default=0.0, minimum=0.0)
         stop = s.number("to_mm", default=length * 1e3, minimum=0.0)
         if stop > length + 1e-9 or stop < start:
-            raise s.error("to_mm", f"a value in from_mm..{length * 1e3:.1f}", stop * 1e3)
+            raise s.error("to_mm", f"a value from from_mm ({show(start * 1e3)} mm) to the feature's "
+                          f"length ({show(length * 1e3)} mm)", stop * 1e3)
         count = s.integer("count", minimum=1)
         prefix = s.text("prefix")
         ats = np.linspace(start, stop, count) if count > 1 else np.array([start])

@@ -8,8 +8,9 @@ converted to SI where the key says its unit: ``_mm`` -> m, ``_deg`` -> rad, ``_m
 
 from __future__ import annotations
 
+import difflib
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -18,6 +19,27 @@ from pathcorr.errors import CellError
 
 _REQUIRED = object()
 UNIT_SCALE = {"_mm_s": 1e-3, "_mm": 1e-3, "_deg": math.pi / 180.0, "_ms": 1e-3}
+
+
+def show(value: Any) -> str:
+    """A value as a message shows it: floats rounded to 9 significant digits, lists item-wise."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, float):
+        return repr(float(f"{value:.9g}"))  # 235.00000000000003 -> 235.0
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(show(v) for v in value) + "]"
+    return repr(value)
+
+
+def likely_key(key: str, valid: Iterable[str]) -> str | None:
+    """The valid key that ``key`` most likely misspells, or names without its unit suffix."""
+    valid = sorted(set(valid))
+    for v in valid:
+        if v != key and any(v == key + suffix for suffix in UNIT_SCALE):
+            return v
+    match = difflib.get_close_matches(key, valid, n=1, cutoff=0.75)
+    return match[0] if match and match[0] != key else None
 
 
 def unit_scale(key: str) -> float:
@@ -45,7 +67,7 @@ class Table:
 
     def error(self, key: str, expected: str, got: Any = _REQUIRED) -> CellError:
         """A :class:`CellError` naming the file, the field path and what was expected."""
-        tail = "" if got is _REQUIRED else f", got {got!r}"
+        tail = "" if got is _REQUIRED else f", got {show(got)}"
         return CellError(f"{self.where(key)}: expected {expected}{tail}")
 
     def has(self, key: str) -> bool:
@@ -57,6 +79,12 @@ class Table:
         self._read.add(key)
         if key not in self.data:
             if default is _REQUIRED:
+                # a key the file has, no getter has read and that looks like this one is a slip
+                unread = [k for k in self.data if k not in self._read]
+                slip = next((k for k in unread if likely_key(k, [key]) == key), None)
+                if slip is not None:
+                    raise CellError(f"{self.where(slip)}: unknown key; did you mean {key!r}?"
+                                    f"{_unit_hint(slip, key)}")
                 raise CellError(f"{self.where(key)}: missing required field")
             return default
         return self.data[key]
@@ -177,4 +205,12 @@ class Table:
         for key in self.data:
             if key not in self._read:
                 valid = ", ".join(sorted(self._read)) or "none"
-                raise CellError(f"{self.where(key)}: unknown key; valid keys here: {valid}")
+                guess = likely_key(key, self._read)
+                hint = f" did you mean {guess!r}?{_unit_hint(key, guess)}" if guess else ""
+                raise CellError(f"{self.where(key)}: unknown key;{hint} valid keys here: {valid}")
+
+
+def _unit_hint(written: str, meant: str | None) -> str:
+    """`` (the unit is part of the key)`` when ``meant`` is ``written`` with a unit suffix."""
+    with_unit = {written + suffix for suffix in UNIT_SCALE}
+    return " (the unit is part of the key)" if meant in with_unit else ""
