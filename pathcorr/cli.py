@@ -1,16 +1,21 @@
 """The ``pathcorr`` command line: a thin layer that parses arguments and calls the core.
 
-Subcommands are registered in :data:`COMMANDS`; each takes the parsed arguments and
-returns the process exit code. Errors of the project (:class:`PathcorrError`) are printed
-as one line and give exit code 1; nothing else is caught.
+Each subcommand takes the parsed arguments and returns the process exit code. Arguments are
+range-checked by the parser (exit 2 with its usage line); every place a command writes is
+checked before its work starts (:mod:`pathcorr.places`). Exit codes: 0 done; 1 an error of
+the project (:class:`PathcorrError`) or of the system (a file, a socket), printed as one line;
+2 a bad argument; 130 interrupted (Ctrl-C); 141 the output was closed early (``| head``);
+commands document their own further codes (``recompute``: 3).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import TYPE_CHECKING
 
+from pathcorr import __version__
 from pathcorr.errors import PathcorrError
 
 if TYPE_CHECKING:
@@ -37,16 +42,20 @@ def _run(args: argparse.Namespace) -> int:
     import json
 
     from pathcorr.cell.loader import load_cell
+    from pathcorr.places import check_file
     from pathcorr.simulation.job import run_job
     from pathcorr.simulation.job_report import run_json, run_text
 
-    result = run_job(load_cell(args.cell), seed=args.seed, mode=args.motion)
+    cell = load_cell(args.cell)
+    if args.json:
+        check_file(args.json, "--json")
+    archive = _archive_path(args, cell)
+    result = run_job(cell, seed=args.seed, mode=args.motion)
     print(run_text(result))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(run_json(result), fh, indent=1)
         print(f"\nwrote {args.json}")
-    archive = _archive_path(args, result.cell)
     if archive is not None:
         print(f"\n{_archive_job(result, archive)}")
     return 0
@@ -58,15 +67,20 @@ DEFAULT_ARCHIVE_DIR = "pathcorr-archive"
 
 def _archive_path(args: argparse.Namespace, cell: Cell) -> str | None:
     """Where ``run`` / ``serve`` archive: ``--archive``, else ``pathcorr-archive/<cell name>.zarr``
-    under the working directory; None with ``--no-archive``."""
+    under the working directory; None with ``--no-archive``. Checked to be writable."""
     import re
     from pathlib import Path
+
+    from pathcorr.places import check_folder
 
     if args.no_archive:
         return None
     if args.archive:
+        check_folder(args.archive, "--archive")
         return args.archive
-    return str(Path.cwd() / DEFAULT_ARCHIVE_DIR / (re.sub(r"[^A-Za-z0-9_.-]", "-", cell.name) + ".zarr"))
+    path = str(Path.cwd() / DEFAULT_ARCHIVE_DIR / (re.sub(r"[^A-Za-z0-9_.-]", "-", cell.name) + ".zarr"))
+    check_folder(path, "the archive (--archive PATH or --no-archive to change it)")
+    return path
 
 
 def _archive_job(result, path: str) -> str:
@@ -177,6 +191,10 @@ def _robot_sim(args: argparse.Namespace) -> int:
 
     cell = load_cell(args.cell)
     cell.robot(args.robot)
+    if args.json:
+        from pathcorr.places import check_file
+
+        check_file(args.json, "--json")
     iface = cell.interface
     link = (SerialLink(args.serial, iface.baudrate) if args.serial else
             TcpLink(args.host or iface.host, iface.port if args.port is None else args.port))
@@ -228,6 +246,35 @@ def _study(args: argparse.Namespace) -> int:
     return main(argv)
 
 
+def _integer(low: int, high: int | None = None):
+    """An argparse type: an integer in ``low..high`` (no upper bound if None)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            bounds = f"in {low}..{high}" if high is not None else f">= {low}"
+            raise argparse.ArgumentTypeError(f"expected an integer {bounds}, got {value}")
+        return value
+    return parse
+
+
+def _seconds(text: str) -> float:
+    """An argparse type: a finite number of seconds >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not (value >= 0.0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds >= 0, got {text}")
+    return value
+
+
+SEED = _integer(0, 2**63 - 1)
+PORT = _integer(0, 65535)
+
+
 def _archive_options(parser: argparse.ArgumentParser, what: str) -> None:
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--archive", default=None, metavar="PATH",
@@ -241,6 +288,7 @@ def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pathcorr", description="Offline path correction for robot cells with a laser stripe sensor."
     )
+    parser.add_argument("--version", action="version", version=f"pathcorr {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     cell = sub.add_parser("cell", help="show or check a cell file").add_subparsers(
         dest="action", required=True, metavar="ACTION"
@@ -255,7 +303,7 @@ def _build_parser() -> argparse.ArgumentParser:
         "run", help="train the cell, perform one measurement run on the simulator, report the corrections"
     )
     run.add_argument("--cell", default=None, help="cell file (default: the embedded default cell)")
-    run.add_argument("--seed", type=int, default=None, help="random seed (default: the cell's seed)")
+    run.add_argument("--seed", type=SEED, default=None, help="random seed >= 0 (default: the cell's seed)")
     run.add_argument("--motion", choices=("flyby", "stop"), default="flyby",
                      help="measurement motion: fly-by (approximate positioning) or stop-and-go")
     run.add_argument("--json", default=None, metavar="FILE", help="also write the run as JSON")
@@ -291,7 +339,7 @@ def _build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--out", default=None, metavar="ARCHIVE2",
                      help="write the recomputed runs into this archive (created if missing) instead of "
                           "results beside the originals")
-    rec.add_argument("--workers", type=int, default=1, metavar="N",
+    rec.add_argument("--workers", type=_integer(1, 64), default=1, metavar="N",
                      help="local dask worker processes, one thread each (default 1)")
     rec.add_argument("--scheduler", default=None, metavar="tcp://host:port",
                      help="use this dask scheduler instead of a local cluster")
@@ -302,11 +350,11 @@ def _build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--cell", default=None, help="cell file (default: the embedded default cell)")
     serve.add_argument("--host", default=None,
                        help="address to listen on (default: the cell's [interface] host)")
-    serve.add_argument("--port", type=int, default=None,
+    serve.add_argument("--port", type=PORT, default=None,
                        help="TCP port, 0 = any free one (default: the cell's [interface] port)")
     serve.add_argument("--serial", default=None, metavar="DEVICE",
                        help="also serve this serial device (default: the cell's, if its transport is serial)")
-    serve.add_argument("--seed", type=int, default=None, help="simulator seed (default: the cell's seed)")
+    serve.add_argument("--seed", type=SEED, default=None, help="simulator seed (default: the cell's seed)")
     _archive_options(serve, "archive the cell, every training set and every finished run")
     serve.set_defaults(func=_serve)
     sim = sub.add_parser("robot-sim", help="run a robot of the cell against a running server: the "
@@ -314,14 +362,14 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--cell", default=None, help="cell file (default: the embedded default cell)")
     sim.add_argument("--robot", required=True, help="robot name of the cell")
     sim.add_argument("--host", default=None, help="server address (default: the cell's [interface] host)")
-    sim.add_argument("--port", type=int, default=None, help="server TCP port (default: the cell's)")
+    sim.add_argument("--port", type=PORT, default=None, help="server TCP port (default: the cell's)")
     sim.add_argument("--serial", default=None, metavar="DEVICE",
                      help="talk over this serial device instead of TCP")
-    sim.add_argument("--seed", type=int, default=None,
+    sim.add_argument("--seed", type=SEED, default=None,
                      help="the server's simulator seed, for the truth an application robot is scored against")
     sim.add_argument("--workobject", default="", help="work-object id (measurement robot: WO-0001; "
                                                       "application robot: the latest run)")
-    sim.add_argument("--wait", type=float, default=0.0, metavar="S",
+    sim.add_argument("--wait", type=_seconds, default=0.0, metavar="S",
                      help="wait up to S s for a finished run (measurement robot: 60 s)")
     sim.add_argument("--json", default=None, metavar="FILE", help="also write the report as JSON")
     sim.set_defaults(func=_robot_sim)
@@ -345,7 +393,7 @@ def _build_parser() -> argparse.ArgumentParser:
     study.add_argument("--quick", action="store_true", help="a small version (seconds; the tests run it)")
     study.add_argument("--out", default=None, metavar="DIR",
                        help="output folder (default: study-results/NAME, -quick appended for --quick)")
-    study.add_argument("--seed", type=int, default=None, help="random seed (default: the study's)")
+    study.add_argument("--seed", type=SEED, default=None, help="random seed (default: the study's)")
     study.set_defaults(func=_study)
     return parser
 
@@ -357,6 +405,19 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except PathcorrError as exc:
         print(f"pathcorr: error: {exc}", file=sys.stderr)
+        return 1
+    except BrokenPipeError:
+        # the reader closed the output (``pathcorr run | head``): stop quietly, and keep Python
+        # from failing again when it flushes stdout at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        print("pathcorr: output closed early (broken pipe)", file=sys.stderr)
+        return 141
+    except KeyboardInterrupt:
+        print("pathcorr: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"pathcorr: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 1
 
 

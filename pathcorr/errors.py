@@ -63,6 +63,10 @@ class NoRunError(StationError):
     """No finished measurement run is available yet."""
 
 
+class OutputError(PathcorrError):
+    """An output place (a file, a folder, an archive) cannot be written."""
+
+
 class ArchiveError(PathcorrError):
     """An archive is unreadable, of an unknown format version, or damaged."""
 

@@ -21,6 +21,8 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter
 from tqdm import tqdm
 
+from pathcorr.places import check_folder
+
 STUDY_SEED = 20261213
 """Default seed of every study (the default cell's)."""
 FIGURE_DPI = 100
@@ -110,7 +112,7 @@ def study_cli(name: str, run: Callable[[bool, int], StudyResult], argv: list[str
     parser.add_argument("--out", default=None, help="output folder (default: study-results/NAME[-quick])")
     parser.add_argument("--seed", type=int, default=STUDY_SEED, help=f"random seed (default {STUDY_SEED})")
     args = parser.parse_args(argv)
-    out = Path(args.out or f"study-results/{name}{'-quick' if args.quick else ''}")
+    out = check_folder(args.out or f"study-results/{name}{'-quick' if args.quick else ''}", "--out")
     result = run(args.quick, args.seed)
     write_outputs(result, out)
     print(f"{result.title}\n")
