@@ -1,7 +1,8 @@
 """Step (and lap) edge kernel: pivot = upper corner, angle = base surface line.
 
-The profile is split into two robust lines; the one nearer the sensor origin is the upper
-surface. Points between the upper surface's last inlier and the base surface's first
+The profile is split into two robust lines; the upper surface is the one the sensor's ray
+through the break between them meets first (:func:`_upper_at_break`). Points between the
+upper surface's last inlier and the base surface's first
 inlier are flank candidates. With at least two consistent flank points the pivot is the
 intersection of the upper line and the flank line (exact for noise-free points). Otherwise
 the flank is hidden (laser shadow or camera occlusion): the corner lies on the upper line
@@ -13,6 +14,7 @@ rigid motions of the profile.
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 from pathcorr.features import status as st
@@ -75,6 +77,67 @@ def _flank(y, z, w, lo, hi, upper, lower, cut_u, cut_l, flank):
     return count
 
 
+_SUPPORT = 4
+"""Samples behind a surface's edge inlier, towards the surface, that must be mostly inliers."""
+
+
+@njit(cache=True, error_model="numpy")
+def _edge_inlier(w, lo, hi, step):
+    """The inlier of the segment ``[lo, hi)`` farthest in direction ``step`` (+1 or -1) that
+    the surface supports: of the :data:`_SUPPORT` samples behind it (towards the surface's
+    body) at least half are inliers too. An outlier that lands on the extension of a surface
+    beyond its edge (over the flank) is an isolated inlier behind a run of flank points; taken
+    for the edge, it would move the pivot by up to the flank's width with nothing to show it.
+    """
+    i = hi - 1 if step > 0 else lo
+    fallback = -1
+    while lo <= i < hi:
+        if w[i] > 0.0:
+            if fallback < 0:
+                fallback = i
+            seen = 0
+            inliers = 0
+            j = i - step
+            while lo <= j < hi and seen < _SUPPORT:
+                seen += 1
+                inliers += 1 if w[j] > 0.0 else 0
+                j -= step
+            if 2 * inliers >= seen:
+                return i
+        i -= step
+    return fallback
+
+
+@njit(cache=True, error_model="numpy")
+def _upper_at_break(y, z, w, breaks, ln, oy, oz):
+    """Index (0 or 1) of the upper surface: the line the sensor's ray through the break meets
+    first. ``(oy, oz)`` is the sensor origin in the centred coordinates.
+
+    Decided locally, at the break between the two segments (the midpoint of the last inlier
+    before it and the first after it), not by the infinite lines' distance to the origin:
+    when the surfaces are not parallel and the base is steep, the line nearer the origin is
+    not the one nearer the sensor at the edge, and the flank's foot would be taken for the
+    corner. A line the ray runs along (no crossing in front of the sensor) is never upper.
+    """
+    a = -1
+    for i in range(breaks[0], breaks[1]):
+        if w[i] > 0.0:
+            a = i
+    b = -1
+    for i in range(breaks[2] - 1, breaks[1] - 1, -1):
+        if w[i] > 0.0:
+            b = i
+    dy = 0.5 * (y[a] + y[b]) - oy
+    dz = 0.5 * (z[a] + z[b]) - oz
+    s = np.empty(2)
+    for k in range(2):
+        n_dot_d = ln[k][TY] * dz - ln[k][TZ] * dy  # d residual / d s along the ray
+        s[k] = -residual(ln[k], oy, oz) / n_dot_d if n_dot_d != 0.0 else np.inf
+        if not s[k] > 0.0:
+            s[k] = np.inf
+    return 0 if s[0] <= s[1] else 1
+
+
 @njit(cache=True, error_model="numpy")
 def extract_step(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts, counts,
                  out):
@@ -85,22 +148,15 @@ def extract_step(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts, co
     if code != st.OK:
         return code, detail, rms, total
     ln = lines[:2]
-    # Upper surface: the line nearer the sensor origin (at -(y0, z0) in centred coordinates).
-    u = 0 if abs(residual(ln[0], -y0, -z0)) < abs(residual(ln[1], -y0, -z0)) else 1
+    u = _upper_at_break(y, z, w, breaks, ln, -y0, -z0)
     lo_k = 1 - u
     upper = ln[u]
     lower = ln[lo_k]
     cut_u = cuts[u]
     cut_l = cuts[lo_k]
     step = 1 if u == 0 else -1  # index direction from the upper surface towards the edge
-    last = -1
-    first = -1
-    for i in range(breaks[u], breaks[u + 1]):
-        if w[i] > 0.0 and (last < 0 or (i - last) * step > 0):
-            last = i
-    for i in range(breaks[lo_k], breaks[lo_k + 1]):
-        if w[i] > 0.0 and (first < 0 or (first - i) * step > 0):
-            first = i
+    last = _edge_inlier(w, breaks[u], breaks[u + 1], step)
+    first = _edge_inlier(w, breaks[lo_k], breaks[lo_k + 1], -step)
     # Unit direction along the upper line pointing towards the edge.
     ey = upper[TY]
     ez = upper[TZ]
