@@ -32,9 +32,16 @@ def _cell_show(args: argparse.Namespace) -> int:
 
 def _cell_check(args: argparse.Namespace) -> int:
     from pathcorr.cell.loader import load_cell
+    from pathcorr.cell.plausibility import doubts
 
     cell = load_cell(args.path)
-    print(f"{cell.source}: ok ({len(cell.robots)} robots, {len(cell.measurement.points)} correction points)")
+    found = doubts(cell)
+    for d in found:
+        print(f"pathcorr: {'error' if args.strict else 'warning'}: {cell.source}: {d}", file=sys.stderr)
+    if found and args.strict:
+        return 1
+    print(f"{cell.source}: ok ({len(cell.robots)} robots, {len(cell.measurement.points)} correction points"
+          f"{f', {len(found)} warnings' if found else ''})")
     return 0
 
 
@@ -296,8 +303,10 @@ def _build_parser() -> argparse.ArgumentParser:
     show = cell.add_parser("show", help="summary of a cell (default: the embedded default cell)")
     show.add_argument("path", nargs="?", default=None)
     show.set_defaults(func=_cell_show)
-    check = cell.add_parser("check", help="validate a cell file; exit code 0 if valid, 1 with the errors")
+    check = cell.add_parser("check", help="validate a cell file; exit code 0 if valid, 1 with the errors; "
+                                          "values that look like unit slips are warnings")
     check.add_argument("path")
+    check.add_argument("--strict", action="store_true", help="treat the warnings as errors (exit 1)")
     check.set_defaults(func=_cell_check)
     run = sub.add_parser(
         "run", help="train the cell, perform one measurement run on the simulator, report the corrections"
