@@ -137,6 +137,35 @@ def test_zero_column_is_unobservable_by_name():
     np.testing.assert_allclose(tr.J @ tr.S, np.diag([0.0, 1.0, 1.0]), atol=1e-12)
 
 
+def test_noisy_null_column_names_that_dof_alone():
+    # a step edge trained in x, y, z, rx: 3 values, 4 DOFs (rank 3); x along the edge is seen
+    # only through noise. Every DOF has a tiny component in the null direction, x alone a share.
+    rng = np.random.default_rng(8)
+    S = np.zeros((3, 6))
+    S[:, 1:4] = full_rank_S(rng, 3, 3)
+    S[:, 0] = 1e-3 * rng.normal(size=3)  # the slope a 4 mm move along x shows in noise
+    tr = train_point(linear_sensor(np.zeros(3), S), ("x", "y", "z", "rx"), STEPS)
+    assert tr.rank == 3 and np.all(np.abs(tr.null_space[:, 0]) > 1e-6)  # the old rule named all
+    assert tr.unobservable == ("x",) and tr.ill_posed_dofs == ("x",)
+    assert tr.summary("S01") == "S01: rank 3/4, cond inf, unobservable: x, ILL-POSED"
+
+
+def test_ill_conditioned_dof_is_the_weak_direction():
+    # full rank, but x seen 1e4 times weaker per step than y and z: x is named, not y, z
+    rng = np.random.default_rng(9)
+    S = np.zeros((3, 6))
+    S[:, 1:3] = full_rank_S(rng, 3, 2)
+    S[:, 0] = 1e-4 * rng.normal(size=3)
+    tr = train_point(linear_sensor(np.zeros(3), S), ("x", "y", "z"), STEPS)
+    assert tr.rank == 3 and tr.unobservable == () and tr.condition > ILL_POSED_CONDITION
+    assert tr.ill_conditioned == ("x",) and tr.ill_posed_dofs == ("x",)
+    assert "ill-conditioned: x, ILL-POSED" in tr.summary("P")
+    # a weak combination names both of its DOFs
+    S[:, 0] = S[:, 1] + 1e-4 * rng.normal(size=3)  # x and y seen almost alike
+    tr = train_point(linear_sensor(np.zeros(3), S), ("x", "y", "z"), STEPS)
+    assert tr.ill_conditioned == ("x", "y")
+
+
 def test_coupled_null_direction_in_dof_space():
     # x and rz seen only through x + L rz (a lever L): null direction (L, -1) in (x, rz), m, rad
     L = 0.05
@@ -299,12 +328,37 @@ def test_bad_pattern(pattern):
         train_point(_measure, ("x",), STEPS, pattern=pattern)
 
 
-def test_feature_not_found_names_dof_and_offset():
+def test_failed_move_is_dropped_when_the_rest_determine_the_dof():
+    # the y+ move fails: y is fitted from the nominal and y- (a linear sensor: exactly)
     def measure(offset):
         return np.full(3, np.nan) if offset[1] > 0 else _measure(offset)
 
-    with pytest.raises(TrainingError, match=r"DOF 'y', offset \[0, 0\.004, 0, 0, 0, 0\]"):
-        train_point(measure, ("x", "y"), STEPS)
+    tr = train_point(measure, ("x", "y"), STEPS)
+    np.testing.assert_allclose(tr.S, [[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]], atol=1e-12)
+    assert tr.dropped == (4,)  # nominal, x-, x+, y-, y+
+    assert tr.dropped_reasons[0].startswith("feature not found at DOF 'y' offset [0, 0.004, 0, 0, 0, 0]")
+    assert tr.steps[1] == STEPS["y"] and tr.summary("P1").endswith("1 sample(s) dropped")
+    # the samples keep the failed one: retraining from them reproduces the training
+    again = train_from_samples(tr.samples.offsets, tr.samples.values, tr.dofs)
+    np.testing.assert_array_equal(again.J, tr.J)
+    assert again.dropped == tr.dropped
+
+
+def test_dof_left_without_samples_is_named_with_the_reasons():
+    offsets = training_offsets(("x", "y", "z"), STEPS)
+    values = np.array([_measure(o) for o in offsets])
+    values[[3, 4]] = np.nan  # both y moves
+    reasons = [""] * len(offsets)
+    reasons[3] = "fit residual 0.12 mm above max_rms 0.1 mm"
+    with pytest.raises(TrainingError, match=r"no usable sample left for DOF\(s\) 'y': feature not "
+                       r"found at DOF 'y' offset \[0, -0\.004, 0, 0, 0, 0\] \(m, rad\): fit residual "
+                       r"0\.12 mm above max_rms 0\.1 mm; .* offset \[0, 0\.004, .*non-finite values"):
+        train_from_samples(offsets, values, ("x", "y", "z"), reasons=reasons)
+    values[[3, 4]] = [_measure(o) for o in offsets[[3, 4]]]
+    values[0] = np.nan
+    with pytest.raises(TrainingError, match=r"feature not found at the nominal .*the nominal sample is "
+                       r"needed"):
+        train_from_samples(offsets, values, ("x", "y", "z"))
 
 
 def test_measure_returning_wrong_shape():
@@ -332,7 +386,7 @@ def test_bad_samples():
         train_from_samples(offsets[1:], values[1:], ("x",))
     with pytest.raises(TrainingError, match="no training sample moves DOF 'y'"):
         train_from_samples(offsets, values, ("x", "y"))
-    with pytest.raises(TrainingError, match="feature not found .* at nominal"):
+    with pytest.raises(TrainingError, match="feature not found at the nominal"):
         train_from_samples(offsets, np.array([[np.nan, 0], [0, 0], [0, 0]]), ("x",))
 
 

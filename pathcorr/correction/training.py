@@ -18,17 +18,16 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
+from pathcorr.correction.observability import WEAK_SHARE, named, weak_directions
 from pathcorr.errors import TrainingError, unknown_choice
 from pathcorr.geometry import DOF_NAMES
 
 ILL_POSED_CONDITION: float = 1e3
 """Condition number (of S per elemental move) above which a training counts as ill-posed."""
-
-NULL_COMPONENT_THRESHOLD: float = 1e-6
-"""A DOF takes part in a null direction if its component exceeds this share of the largest."""
 
 DEFAULT_PATTERN: tuple[float, ...] = (-1.0, 1.0)
 """Elemental moves per DOF as multiples of its step (with the shared nominal: paper Fig. 3)."""
@@ -55,6 +54,8 @@ class SvdReport:
         null_space: (k, k - rank) orthonormal directions in DOF space with ``S @ n = 0``
             (to the truncation): moves the sensor cannot see.
         column_scale: (k,) the column scale the SVD was taken with (ones if none).
+        right_vectors: (k, k) right singular vectors (columns, in ``singular_values`` order,
+            the null ones last) of the scaled S: DOF-space directions per elemental move.
     """
 
     singular_values: np.ndarray
@@ -62,24 +63,25 @@ class SvdReport:
     rank: int
     null_space: np.ndarray
     column_scale: np.ndarray
+    right_vectors: np.ndarray
 
-    def null_dofs(
-        self, names: Sequence[str], threshold: float = NULL_COMPONENT_THRESHOLD
-    ) -> tuple[tuple[str, ...], ...]:
-        """Names of the DOFs taking part in each null direction.
+    def null_dofs(self, names: Sequence[str], share: float = WEAK_SHARE) -> tuple[str, ...]:
+        """Names of the DOFs the sensor cannot see (rank-deficient S), in ``names`` order.
 
-        A DOF takes part if its component magnitude exceeds ``threshold`` times the largest
-        component of that direction. ``names`` (k,) names the columns of S.
+        A DOF is named when more than ``share`` of its elemental move lies in the null space
+        (:mod:`pathcorr.correction.observability`). ``names`` (k,) names the columns of S.
         """
         k = self.null_space.shape[0]
         if len(names) != k:
             raise TrainingError(f"null_dofs: got {len(names)} DOF names for {k} columns of S")
-        out = []
-        for n in self.null_space.T:
-            a = np.abs(n)
-            out.append(tuple(name for name, c in zip(names, a, strict=True)
-                             if c > threshold * a.max()))
-        return tuple(out)
+        return named(names, self.right_vectors[:, self.rank:], share)
+
+    def weak_dofs(self, names: Sequence[str], condition_limit: float,
+                  share: float = WEAK_SHARE) -> tuple[str, ...]:
+        """Names of the DOFs in the kept directions weaker than ``max sv / condition_limit``."""
+        _, weak = weak_directions(self.singular_values, self.right_vectors, self.rank,
+                                  condition_limit)
+        return named(names, weak, share)
 
 
 def pseudo_inverse(
@@ -130,6 +132,7 @@ def pseudo_inverse(
         rank=rank,
         null_space=_readonly(null_space),
         column_scale=_readonly(d),
+        right_vectors=_readonly(Vt.T),
     )
     return J, report
 
@@ -160,12 +163,15 @@ class PointTraining:
         condition: condition number of ``S @ diag(steps)``; ``inf`` if rank < k.
         rank: numerical rank of S.
         null_space: (k, k - rank) orthonormal DOF-space directions the sensor cannot see.
-        unobservable: names of the DOFs taking part in the null space.
+        unobservable: names of the DOFs mostly in the null space
+            (:mod:`pathcorr.correction.observability`); see also :attr:`ill_posed_dofs`.
         linearity_residual: (m,) max abs deviation of the samples from the fitted lines.
         steps: (k,) largest elemental move per DOF, m or rad.
         samples: the raw samples the fit was made from.
         value_sigma: (m,) the feature-value noise J was weighted by, or None (plain S+);
             with the samples it reproduces J exactly.
+        dropped: indices into ``samples`` of the moves left out of the fit (feature not
+            found there), with the reason of each in ``dropped_reasons``.
     """
 
     dofs: tuple[str, ...]
@@ -181,11 +187,31 @@ class PointTraining:
     steps: np.ndarray
     samples: TrainingSamples
     value_sigma: np.ndarray | None = None
+    dropped: tuple[int, ...] = ()
+    dropped_reasons: tuple[str, ...] = ()
 
     @property
     def is_ill_posed(self) -> bool:
         """True if a trained DOF is unobservable or the condition exceeds the limit."""
         return self.rank < len(self.dofs) or self.condition > ILL_POSED_CONDITION
+
+    @cached_property
+    def ill_conditioned(self) -> tuple[str, ...]:
+        """Observable DOFs of the weak directions (condition above :data:`ILL_POSED_CONDITION`)."""
+        w = np.ones(len(self.s0)) if self.value_sigma is None else 1.0 / self.value_sigma
+        _, sv, Vt = np.linalg.svd(w[:, None] * self.S * self.steps)
+        _, weak = weak_directions(sv, Vt.T, self.rank, ILL_POSED_CONDITION)
+        return tuple(d for d in named(self.dofs, weak) if d not in self.unobservable)
+
+    @property
+    def ill_posed_dofs(self) -> tuple[str, ...]:
+        """Trained DOFs without information: unobservable or ill-conditioned, DOF order.
+
+        The joint estimate leaves them out of this point's measurement (the prior and the
+        neighbours decide them); their eq. 8 value is no measurement.
+        """
+        bad = set(self.unobservable) | set(self.ill_conditioned)
+        return tuple(d for d in self.dofs if d in bad)
 
     @property
     def observable_projector(self) -> np.ndarray:
@@ -198,6 +224,10 @@ class PointTraining:
         line = f"{name}: rank {self.rank}/{len(self.dofs)}, cond {self.condition:.1e}"
         if self.unobservable:
             line += f", unobservable: {', '.join(self.unobservable)}"
+        if self.ill_conditioned:
+            line += f", ill-conditioned: {', '.join(self.ill_conditioned)}"
+        if self.dropped:
+            line += f", {len(self.dropped)} sample(s) dropped"
         if self.is_ill_posed:
             line += ", ILL-POSED"
         return line
@@ -248,8 +278,13 @@ def train_from_samples(
     dofs: Sequence[str],
     rcond: float | None = None,
     value_sigma: np.ndarray | None = None,
+    reasons: Sequence[str] | None = None,
 ) -> PointTraining:
     """Train a point from recorded samples: one nominal (zero offset) plus moves along one DOF.
+
+    A move whose feature was not found (non-finite values) is left out of the fit when the
+    nominal and at least one move of its DOF remain (``PointTraining.dropped``); otherwise a
+    :class:`TrainingError` names the DOF(s) left without samples (or the nominal) and why.
 
     Args:
         offsets: (n, 6) robot offsets from the nominal pose, m and rad, training frame; each
@@ -260,6 +295,7 @@ def train_from_samples(
         value_sigma: (m,) noise 1-sigma of each feature value (m or rad): J is then the
             noise-weighted inverse (``row_weight = 1 / value_sigma``); None weighs all alike
             (the paper's plain pseudo-inverse).
+        reasons: (n,) why each sample's feature was not found ("" if it was), for messages.
     """
     dofs = _validate_dofs(dofs)
     offsets = np.asarray(offsets, dtype=float)
@@ -274,19 +310,14 @@ def train_from_samples(
     if not np.all(np.isfinite(offsets)):
         raise TrainingError("offsets have non-finite entries")
     owner = _dof_of_sample(offsets, dofs)
-    bad = np.flatnonzero(~np.all(np.isfinite(values), axis=1))
-    if bad.size:
-        i = bad[0]
-        where = "nominal" if owner[i] == -1 else f"DOF {dofs[owner[i]]!r}"
-        raise TrainingError(f"feature not found (non-finite values) at {where}, offset "
-                            f"{_fmt_offset(offsets[i])} (m, rad)")
+    bad, why = _failed_samples(offsets, values, owner, dofs, reasons)
     axes = np.array([DOF_NAMES.index(d) for d in dofs])
     m, k = values.shape[1], len(dofs)
     S = np.empty((m, k))
     residual = np.zeros(m)
     steps = np.empty(k)
     for j in range(k):
-        rows = (owner == j) | (owner == -1)
+        rows = ((owner == j) | (owner == -1)) & ~bad
         t = offsets[rows, axes[j]]
         tc = t - t.mean()
         vc = values[rows] - values[rows].mean(axis=0)
@@ -295,7 +326,7 @@ def train_from_samples(
         steps[j] = np.abs(t).max()
     weight = None if value_sigma is None else 1.0 / np.asarray(value_sigma, dtype=float)
     J, report = pseudo_inverse(S, rcond=rcond, column_scale=steps, row_weight=weight)
-    null_names = set().union(*report.null_dofs(dofs))
+    null_names = set(report.null_dofs(dofs))
     return PointTraining(
         dofs=dofs,
         s0=_readonly(values[owner == -1][0]),
@@ -310,7 +341,34 @@ def train_from_samples(
         steps=_readonly(steps),
         samples=TrainingSamples(offsets=_readonly(offsets), values=_readonly(values)),
         value_sigma=None if value_sigma is None else _readonly(np.asarray(value_sigma, dtype=float)),
+        dropped=tuple(int(i) for i in np.flatnonzero(bad)),
+        dropped_reasons=why,
     )
+
+
+def _failed_samples(offsets: np.ndarray, values: np.ndarray, owner: np.ndarray,
+                    dofs: tuple[str, ...], reasons: Sequence[str] | None
+                    ) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Mask (n,) of the samples whose feature was not found, and why; raises if they are needed."""
+    n = len(offsets)
+    if reasons is not None and len(reasons) != n:
+        raise TrainingError(f"reasons: got {len(reasons)} for {n} samples")
+    bad = ~np.all(np.isfinite(values), axis=1)
+
+    def describe(i: int) -> str:
+        where = "the nominal" if owner[i] == -1 else f"DOF {dofs[owner[i]]!r}"
+        why = (reasons[i] if reasons is not None and reasons[i] else "non-finite values")
+        return f"feature not found at {where} offset {_fmt_offset(offsets[i])} (m, rad): {why}"
+
+    nominal = int(np.flatnonzero(owner == -1)[0])
+    if bad[nominal]:
+        raise TrainingError(describe(nominal) + "; the nominal sample is needed")
+    empty = [j for j in range(len(dofs)) if not np.any((owner == j) & ~bad)]
+    if empty:
+        lost = "; ".join(describe(i) for i in np.flatnonzero(bad & np.isin(owner, empty)))
+        raise TrainingError(f"no usable sample left for DOF(s) "
+                            f"{', '.join(repr(dofs[j]) for j in empty)}: {lost}")
+    return bad, tuple(describe(i) for i in np.flatnonzero(bad))
 
 
 def training_offsets(
