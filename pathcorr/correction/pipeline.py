@@ -55,7 +55,10 @@ class PointCorrections:
 
     All in each point's training frame (see :class:`pathcorr.cell.model.CorrectionPoint`):
     ``robot_offset`` is ``x - x0`` at the triggers; rows of points whose feature was not
-    found are NaN. :meth:`in_wobj` expresses a result in work-object axes.
+    found are NaN. :meth:`in_wobj` expresses a result in work-object axes. ``observed``
+    (N, 6) bool marks the trained DOFs whose eq. 7/8 value is a measurement; in an
+    unobservable or ill-conditioned DOF (False there) the value is unknown, whatever number
+    the pseudo-inverse gives, and the joint estimate leaves it out (None: all trained DOFs).
     """
 
     features: Features
@@ -63,6 +66,7 @@ class PointCorrections:
     eq7: np.ndarray
     eq8: np.ndarray
     R_wobj_train: np.ndarray
+    observed: np.ndarray | None = None
 
     def in_wobj(self, dx_train: np.ndarray) -> np.ndarray:
         """Corrections (N, 6) in training frames -> work-object axes."""
@@ -105,7 +109,8 @@ def correct_features(cell: Cell, model: CorrectionModel, features: Features,
         for p, T in zip(points, T_wobj_tcp_reported, strict=True)
     ])
     s = features.values
-    return PointCorrections(features, offsets, apply(model, s), apply(model, s, offsets), R)
+    return PointCorrections(features, offsets, apply(model, s), apply(model, s, offsets), R,
+                            model.observed)
 
 
 class PriorCache:
@@ -139,7 +144,9 @@ def estimation_problem(cell: Cell, corrections: PointCorrections, cov: np.ndarra
     """The joint estimation's input from one run's per-point corrections (training frames).
 
     ``cov`` (N, 6, 6) is their noise (:func:`pathcorr.correction.point_noise.correction_covariances`);
-    points whose feature was not found have no measurement.
+    points whose feature was not found have no measurement, and a point's unobservable or
+    ill-conditioned DOFs (``corrections.observed`` False) none either: they enter like
+    untrained ones (``dof_mask`` False), so the prior and the neighbours decide them.
     """
     points = cell.measurement.points
     wobj = cell.workobject
@@ -148,12 +155,15 @@ def estimation_problem(cell: Cell, corrections: PointCorrections, cov: np.ndarra
     mask = np.zeros((len(points), 6), dtype=bool)
     for i, p in enumerate(points):
         mask[i, dof_indices(p.dofs)] = True
+    if corrections.observed is not None:
+        mask &= corrections.observed
+        valid &= mask.any(axis=1)
     return EstimationProblem(
         p_wobj=np.array([p.T_wobj_feature[:3, 3] for p in points]),
         feature=np.array([wobj.feature_index(p.feature) for p in points]),
         arclength=np.array([p.at for p in points]),
         dof_mask=mask,
-        dx=np.where(valid[:, None], dx, 0.0),
+        dx=np.where(valid[:, None] & mask, dx, 0.0),
         valid=valid,
         cov=cov,
         R_wobj_train=corrections.R_wobj_train,

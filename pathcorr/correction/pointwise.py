@@ -43,6 +43,9 @@ class CorrectionModel:
         s0: (N, m_max) nominal feature values, zero padded.
         dof_mask: (N, 6) True for trained DOFs.
         value_mask: (N, m_max) True for a point's real sensor values (False = padding).
+        observed: (N, 6) True for trained DOFs that carry information: not unobservable or
+            ill-conditioned (:attr:`PointTraining.ill_posed_dofs`); ``dof_mask`` if None.
+            Elsewhere a correction's value is no measurement (the joint estimate leaves it out).
     """
 
     J: np.ndarray
@@ -52,6 +55,7 @@ class CorrectionModel:
     value_mask: np.ndarray
     gain: np.ndarray = field(init=False, repr=False)
     """(N, 6, m_max + 6) ``[J | P]``, applied to ``[s0 - s, x - x0]`` in one einsum."""
+    observed: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         J = np.asarray(self.J, dtype=float)
@@ -63,6 +67,9 @@ class CorrectionModel:
                                    ("dof_mask", (n, 6), bool), ("value_mask", (n, m), bool)):
             arrays[name] = np.array(getattr(self, name), dtype=dtype)
             _check_shape(name, arrays[name], shape, f"{n} points, {m} sensor values")
+        arrays["observed"] = arrays["dof_mask"].copy() if self.observed is None else (
+            np.array(self.observed, dtype=bool) & arrays["dof_mask"])
+        _check_shape("observed", arrays["observed"], (n, 6), f"{n} points, 6 DOFs")
         arrays["gain"] = np.concatenate([arrays["J"], arrays["P"]], axis=2)
         for name, a in arrays.items():
             a = np.array(a)
@@ -85,6 +92,7 @@ class CorrectionModel:
         s0 = np.zeros((n, m))
         dof_mask = np.zeros((n, 6), dtype=bool)
         value_mask = np.zeros((n, m), dtype=bool)
+        observed = np.zeros((n, 6), dtype=bool)
         for i, t in enumerate(trainings):
             axes = dof_indices(t.dofs)
             mi = t.S.shape[0]
@@ -93,7 +101,8 @@ class CorrectionModel:
             s0[i, :mi] = t.s0
             dof_mask[i, axes] = True
             value_mask[i, :mi] = True
-        return cls(J=J, P=P, s0=s0, dof_mask=dof_mask, value_mask=value_mask)
+            observed[i, dof_indices(tuple(d for d in t.dofs if d not in t.ill_posed_dofs))] = True
+        return cls(J=J, P=P, s0=s0, dof_mask=dof_mask, value_mask=value_mask, observed=observed)
 
 
 def apply(

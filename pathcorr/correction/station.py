@@ -20,7 +20,7 @@ from pathcorr.correction.pipeline import PriorCache, RunResult, process_run
 from pathcorr.correction.point_noise import cell_feature_noise, correction_covariances
 from pathcorr.correction.pointwise import CorrectionModel
 from pathcorr.correction.training import PointTraining, train_from_samples
-from pathcorr.errors import NoRunError, OutOfOrderError, UnknownPointError
+from pathcorr.errors import NoRunError, OutOfOrderError, TrainingError, UnknownPointError
 from pathcorr.features import extract
 from planner.distribute import CellPlan, distribute, plan_cell
 
@@ -43,6 +43,7 @@ class _Collecting:
     workobject: str = ""
     offsets: list[np.ndarray] = field(default_factory=list)
     values: list[np.ndarray] = field(default_factory=list)
+    reasons: list[str] = field(default_factory=list)
     reported: dict[int, np.ndarray] = field(default_factory=dict)
     triggers: dict[int, int] = field(default_factory=dict)
 
@@ -89,20 +90,28 @@ class Station:
             raise OutOfOrderError("MEASURE_AT outside a training")
         i = self._training.point
         kind = self.cell.workobject.feature(self.cell.measurement.points[i].feature).section.kind
-        values = extract(self.sensor.training_profile(i, offset), kind).values
+        feature = extract(self.sensor.training_profile(i, offset), kind)
         self._training.offsets.append(np.asarray(offset, dtype=float))
-        self._training.values.append(values)
-        return values
+        self._training.values.append(feature.values)
+        self._training.reasons.append(feature.reason)
+        return feature.values
 
     def train_end(self) -> PointTraining:
-        """Fit S and J from the samples (paper sec. 3) and keep the training of the point."""
+        """Fit S and J from the samples (paper sec. 3) and keep the training of the point.
+
+        A failed training raises :class:`TrainingError` naming the point, its feature and why.
+        """
         if self._training is None:
             raise OutOfOrderError("TRAIN_END outside a training")
         t, self._training = self._training, None
         point = self.cell.measurement.points[t.point]
         sigma = np.sqrt(np.diagonal(self.feature_noise[t.point]))
-        training = train_from_samples(np.array(t.offsets), np.array(t.values), point.dofs,
-                                      value_sigma=sigma)
+        try:
+            training = train_from_samples(np.array(t.offsets), np.array(t.values), point.dofs,
+                                          value_sigma=sigma, reasons=t.reasons)
+        except TrainingError as exc:
+            raise TrainingError(f"training of point {point.name} (feature {point.feature!r}) "
+                                f"failed: {exc}") from exc
         self.trainings[t.point] = training
         self._models = None
         return training

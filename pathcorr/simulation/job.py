@@ -99,7 +99,7 @@ class JobResult:
             out.append(f"no feature ({self.corrections.features.reason[i]})")
         t = self.trainings[i]
         if t.is_ill_posed:
-            out.append("ill-posed" + (f" ({','.join(t.unobservable)})" if t.unobservable else ""))
+            out.append("ill-posed" + (f" ({','.join(t.ill_posed_dofs)})" if t.ill_posed_dofs else ""))
         lin = t.linearity_residual
         if np.any(lin[:2] > NONLINEAR_POSITION) or (len(lin) > 2 and lin[2] > NONLINEAR_ANGLE):
             out.append("nonlinear")
