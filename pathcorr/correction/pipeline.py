@@ -14,7 +14,12 @@ import numpy as np
 
 from estimation import Estimate, EstimationProblem, EstimationSettings, PriorGraph, estimate, prepare_prior
 from pathcorr.cell.model import Cell
-from pathcorr.correction.pointwise import CorrectionModel, apply
+from pathcorr.correction.pointwise import (
+    BEYOND_TRAINING,
+    CorrectionModel,
+    apply,
+    range_ratio,
+)
 from pathcorr.errors import EstimationError, TrainingError
 from pathcorr.features import extract_batch
 from pathcorr.geometry import correction_between, dof_indices, rotate_correction
@@ -59,6 +64,10 @@ class PointCorrections:
     (N, 6) bool marks the trained DOFs whose eq. 7/8 value is a measurement; in an
     unobservable or ill-conditioned DOF (False there) the value is unknown, whatever number
     the pseudo-inverse gives, and the joint estimate leaves it out (None: all trained DOFs).
+    ``range_ratio`` (N,) is each point's excursion from its training in elemental steps
+    (:func:`pathcorr.correction.pointwise.range_ratio`; NaN without a feature, None if not
+    computed); above :data:`~pathcorr.correction.pointwise.BEYOND_TRAINING` the point is
+    ``beyond_training``.
     """
 
     features: Features
@@ -67,6 +76,14 @@ class PointCorrections:
     eq8: np.ndarray
     R_wobj_train: np.ndarray
     observed: np.ndarray | None = None
+    range_ratio: np.ndarray | None = None
+
+    @property
+    def beyond_training(self) -> np.ndarray:
+        """(N,) bool: points measured beyond their trained range (linear model extrapolated)."""
+        if self.range_ratio is None:
+            return np.zeros(len(self.eq8), dtype=bool)
+        return np.nan_to_num(self.range_ratio, nan=0.0) > BEYOND_TRAINING
 
     def in_wobj(self, dx_train: np.ndarray) -> np.ndarray:
         """Corrections (N, 6) in training frames -> work-object axes."""
@@ -108,9 +125,18 @@ def correct_features(cell: Cell, model: CorrectionModel, features: Features,
         rotate_correction(p.R_wobj_train.T, correction_between(p.T_wobj_tcp, T))
         for p, T in zip(points, T_wobj_tcp_reported, strict=True)
     ])
+    return point_corrections(model, features, offsets, R)
+
+
+def point_corrections(model: CorrectionModel, features: Features, robot_offset: np.ndarray,
+                      R_wobj_train: np.ndarray) -> PointCorrections:
+    """Eq. 7/8 of a run's features with robot offsets ``x - x0`` (N, 6), what they observe,
+    and their excursion from the training (training frames)."""
     s = features.values
-    return PointCorrections(features, offsets, apply(model, s), apply(model, s, offsets), R,
-                            model.observed)
+    eq7 = apply(model, s)
+    ratio = range_ratio(model, eq7)
+    return PointCorrections(features, robot_offset, eq7, apply(model, s, robot_offset), R_wobj_train,
+                            model.observed, ratio)
 
 
 class PriorCache:

@@ -46,6 +46,8 @@ class CorrectionModel:
         observed: (N, 6) True for trained DOFs that carry information: not unobservable or
             ill-conditioned (:attr:`PointTraining.ill_posed_dofs`); ``dof_mask`` if None.
             Elsewhere a correction's value is no measurement (the joint estimate leaves it out).
+        steps: (N, 6) each trained DOF's largest elemental move (m, rad; 0 untrained), or
+            None: the trained range of :func:`range_ratio`.
     """
 
     J: np.ndarray
@@ -56,6 +58,7 @@ class CorrectionModel:
     gain: np.ndarray = field(init=False, repr=False)
     """(N, 6, m_max + 6) ``[J | P]``, applied to ``[s0 - s, x - x0]`` in one einsum."""
     observed: np.ndarray | None = None
+    steps: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         J = np.asarray(self.J, dtype=float)
@@ -70,6 +73,9 @@ class CorrectionModel:
         arrays["observed"] = arrays["dof_mask"].copy() if self.observed is None else (
             np.array(self.observed, dtype=bool) & arrays["dof_mask"])
         _check_shape("observed", arrays["observed"], (n, 6), f"{n} points, 6 DOFs")
+        if self.steps is not None:
+            arrays["steps"] = np.array(self.steps, dtype=float)
+            _check_shape("steps", arrays["steps"], (n, 6), f"{n} points, 6 DOFs")
         arrays["gain"] = np.concatenate([arrays["J"], arrays["P"]], axis=2)
         for name, a in arrays.items():
             a = np.array(a)
@@ -93,6 +99,7 @@ class CorrectionModel:
         dof_mask = np.zeros((n, 6), dtype=bool)
         value_mask = np.zeros((n, m), dtype=bool)
         observed = np.zeros((n, 6), dtype=bool)
+        steps = np.zeros((n, 6))
         for i, t in enumerate(trainings):
             axes = dof_indices(t.dofs)
             mi = t.S.shape[0]
@@ -100,9 +107,11 @@ class CorrectionModel:
             P[i, axes[:, None], axes] = t.observable_projector
             s0[i, :mi] = t.s0
             dof_mask[i, axes] = True
+            steps[i, axes] = t.steps
             value_mask[i, :mi] = True
             observed[i, dof_indices(tuple(d for d in t.dofs if d not in t.ill_posed_dofs))] = True
-        return cls(J=J, P=P, s0=s0, dof_mask=dof_mask, value_mask=value_mask, observed=observed)
+        return cls(J=J, P=P, s0=s0, dof_mask=dof_mask, value_mask=value_mask, observed=observed,
+                   steps=steps)
 
 
 def apply(
@@ -130,6 +139,28 @@ def apply(
     dx = np.where(model.dof_mask, np.einsum("nij,nj->ni", model.gain, u), 0.0)
     dx[bad] = np.nan
     return dx
+
+
+BEYOND_TRAINING: float = 1.0
+"""Largest excursion, in training steps, inside the trained range (the elemental moves reach
+one step): beyond it a point is flagged ``beyond-training``, its linear model extrapolated
+(docs/estimation.md, "Beyond the trained range")."""
+
+
+def range_ratio(model: CorrectionModel, eq7: np.ndarray) -> np.ndarray:
+    """Excursion (N,) of each point from its training, in elemental steps.
+
+    ``eq7`` (N, 6) is ``J (s0 - s)`` (:func:`apply` without robot offsets): the displacement
+    between sensor and feature that the measured feature change ``s - s0`` stands for, which
+    the linear model extrapolates. The ratio is its largest ``|eq7_j| / step_j`` over the
+    point's observed DOFs (NaN where the feature was not found, 0 without ``model.steps``).
+    """
+    eq7 = np.asarray(eq7, dtype=float)
+    _check_shape("eq7", eq7, model.dof_mask.shape, "one J (s0 - s) per point")
+    if model.steps is None:
+        return np.where(np.all(np.isfinite(eq7), axis=1), 0.0, np.nan)
+    ratio = np.abs(eq7) / np.where(model.observed, model.steps, np.inf)
+    return ratio.max(axis=1)
 
 
 def correct_batch(

@@ -38,9 +38,15 @@ from estimation import (
 from pathcorr.archive.results import RECOMPUTED, Result, table_corrections
 from pathcorr.cell.model import Cell
 from pathcorr.cell.schema import Table
-from pathcorr.correction.pipeline import Features, PointCorrections, PriorCache, estimation_problem
+from pathcorr.correction.pipeline import (
+    Features,
+    PointCorrections,
+    PriorCache,
+    estimation_problem,
+    point_corrections,
+)
 from pathcorr.correction.point_noise import correction_covariances
-from pathcorr.correction.pointwise import CorrectionModel, apply
+from pathcorr.correction.pointwise import CorrectionModel
 from pathcorr.correction.training import PointTraining
 from pathcorr.errors import CellError, EstimationError, PlanningError, TrainingError
 from pathcorr.stats import rms
@@ -167,9 +173,7 @@ def recompute_run(ctx: Context, settings: EstimationSettings, features: Features
     """Eq. 7/8, the joint estimate (with ``settings``) and the tables of one run from its
     archived features and robot offsets ``x - x0`` (N, 6); the tables are planned without a
     previous run's (see :func:`hold`)."""
-    s = features.values
-    corrections = PointCorrections(features, robot_offset, apply(ctx.model, s),
-                                   apply(ctx.model, s, robot_offset), ctx.R_wobj_train)
+    corrections = point_corrections(ctx.model, features, robot_offset, ctx.R_wobj_train)
     problem = estimation_problem(ctx.cell, corrections, ctx.cov)
     est = estimate(problem, settings, prior=ctx.prior(problem))
     return Recomputed(corrections, est, distribute(ctx.plan, est) if ctx.plan is not None else {})

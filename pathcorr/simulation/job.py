@@ -93,7 +93,7 @@ class JobResult:
         return np.sum(np.where(self.dof_mask[:, :3], np.diagonal(C_train, axis1=1, axis2=2), 0.0), axis=1)
 
     def flags(self, i: int) -> list[str]:
-        """Flags of correction point ``i``: no feature, ill-posed, nonlinear, outlier."""
+        """Flags of correction point ``i``: no feature, ill-posed, nonlinear, beyond-training, outlier."""
         out = []
         if not self.corrections.features.ok[i]:
             out.append(f"no feature ({self.corrections.features.reason[i]})")
@@ -103,6 +103,8 @@ class JobResult:
         lin = t.linearity_residual
         if np.any(lin[:2] > NONLINEAR_POSITION) or (len(lin) > 2 and lin[2] > NONLINEAR_ANGLE):
             out.append("nonlinear")
+        if self.corrections.beyond_training[i]:
+            out.append(f"beyond-training ({self.corrections.range_ratio[i]:.1f} steps)")
         if self.run.estimate.outlier[i]:
             out.append("outlier")
         return out
