@@ -67,6 +67,9 @@ def test_unseen_dof_is_left_to_the_prior_and_its_sigma_is_honest(sill_in_x):
     applied = [r for r in rows if r.status in ("ok", "clipped", "predicted")]
     assert applied and all(r.sigma >= prior_x for r in applied)
     assert "ill-posed (x)" in job.flags(0)
+    beyond = job.corrections.beyond_training
+    for i in range(len(sill)):
+        assert any(f.startswith("beyond-training") for f in job.flags(i)) == beyond[i]
 
 
 class _FailingSensor:
@@ -112,3 +115,33 @@ def test_station_names_point_feature_dof_and_reason(default_cell):
                        r"sample left for DOF\(s\) 'z': feature not found at DOF 'z' offset "
                        r"\[0, 0, -0\.004, .*\(m, rad\): \w+"):
         _train_point0(default_cell, lambda o: o[2] != 0)
+
+
+def test_range_ratio_is_the_excursion_in_steps_over_observed_dofs():
+    # a linear sensor (3 values) trained in x, y, z with x unseen: s = s0 + S (offset - delta)
+    from pathcorr.correction.pipeline import Features, point_corrections
+    from pathcorr.correction.pointwise import BEYOND_TRAINING, CorrectionModel
+    from pathcorr.correction.training import train_point
+
+    rng = np.random.default_rng(11)
+    S = np.zeros((3, 6))
+    S[:, 1:3] = rng.normal(size=(3, 2)) + 2.0 * np.eye(3)[:, :2]
+    steps = {"x": 4e-3, "y": 2e-3, "z": 4e-3}
+    tr = train_point(lambda o: S @ o, ("x", "y", "z"), steps)
+    assert tr.ill_posed_dofs == ("x",)
+    model = CorrectionModel.from_trainings([tr] * 4)
+    delta = np.zeros((4, 6))
+    delta[0, 1] = 0.5 * steps["y"]  # inside
+    delta[1, 1] = -2.5 * steps["y"]  # 2.5 steps beyond in y
+    delta[2, 2] = 1.2 * steps["z"]  # 1.2 steps in z
+    delta[3, 0] = 10 * steps["x"]  # along the unseen x: no excursion the model extrapolates
+    s = -(S @ delta.T).T  # measured at the nominal pose (no robot offset)
+    features = Features(s, np.ones(4, bool), ("",) * 4, np.zeros(4))
+    c = point_corrections(model, features, np.zeros((4, 6)), np.tile(np.eye(3), (4, 1, 1)))
+    np.testing.assert_allclose(c.range_ratio, [0.5, 2.5, 1.2, 0.0], atol=1e-9)
+    assert BEYOND_TRAINING == 1.0
+    np.testing.assert_array_equal(c.beyond_training, [False, True, True, False])
+    # no feature: no ratio, no flag
+    lost = Features(np.full((4, 3), np.nan), np.zeros(4, bool), ("lost",) * 4, np.full(4, np.nan))
+    c = point_corrections(model, lost, np.zeros((4, 6)), np.tile(np.eye(3), (4, 1, 1)))
+    assert np.all(np.isnan(c.range_ratio)) and not c.beyond_training.any()

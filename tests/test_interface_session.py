@@ -201,7 +201,7 @@ def test_training_over_the_wire_equals_direct_training(served, reference):
         assert tp.samples == len(want.samples.offsets) == 1 + 2 * len(want.dofs)
         assert tp.rank == want.rank and tp.trained == ",".join(want.dofs)
         assert tp.status == ("ILL_POSED" if want.is_ill_posed else "OK")
-        assert tp.ill_posed == ",".join(want.unobservable)
+        assert tp.ill_posed == ",".join(want.ill_posed_dofs)
         assert tp.rcond == pytest.approx(1 / want.condition if np.isfinite(want.condition) else 0.0, rel=1e-5)
 
 

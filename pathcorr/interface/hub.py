@@ -267,7 +267,7 @@ class Hub:
         rcond = 1.0 / training.condition if np.isfinite(training.condition) and training.condition else 0.0
         status = m.TrainStatus.ILL_POSED if training.is_ill_posed else m.TrainStatus.OK
         return m.TrainResult(t.point + 1, point.name, status, m.dof_mask(training.dofs),
-                             m.dof_mask(training.unobservable), training.rank, min(rcond, 1.0),
+                             m.dof_mask(training.ill_posed_dofs), training.rank, min(rcond, 1.0),
                              len(training.samples.offsets))
 
     # ------------------------------------------------------------ runs
