@@ -321,6 +321,10 @@ def _run_node(rec: RunRecord) -> tuple[Node, dict[str, Node]]:
               "robot_offset": _shaped(c.robot_offset, (n, 6), f"{what}: robot_offset"),
               "eq7": _shaped(c.eq7, (n, 6), f"{what}: eq7"), "eq8": _shaped(c.eq8, (n, 6), f"{what}: eq8"),
               "R_wobj_train": _shaped(c.R_wobj_train, (n, 3, 3), f"{what}: R_wobj_train")}
+        if c.observed is not None:
+            a["observed"] = _shaped(c.observed, (n, 6), f"{what}: observed")
+        if c.range_ratio is not None:
+            a["range_ratio"] = _shaped(c.range_ratio, (n,), f"{what}: range_ratio")
         if len(f.reason) != n:
             raise ArchiveError(f"{what}: {len(f.reason)} feature reasons for {n} points")
         attrs |= {"reason": list(f.reason), "summary": correction_summary(c.eq8)}
@@ -333,7 +337,8 @@ def _run_from_node(node: Node, results: Mapping[str, Result]) -> RunRecord:
     corrections = None
     if "eq8" in a:
         features = Features(a["features"], a["ok"], tuple(at["reason"]), a["rms"])
-        corrections = PointCorrections(features, a["robot_offset"], a["eq7"], a["eq8"], a["R_wobj_train"])
+        corrections = PointCorrections(features, a["robot_offset"], a["eq7"], a["eq8"], a["R_wobj_train"],
+                                       a.get("observed"), a.get("range_ratio"))
     return RunRecord(at["run_id"], at["time"], at["workobject_id"], tuple(at["point_names"]),
                      a["T_wobj_tcp"], a["trigger_time"], at["motion_time"], a.get("profiles"),
                      corrections, at["training_id"], at["cell_id"], at["software"], at["settings"],
