@@ -66,6 +66,11 @@ def test_unseen_dof_is_left_to_the_prior_and_its_sigma_is_honest(sill_in_x):
     rows = [r for r in job.run.tables["weld"].rows if r.name.startswith("WS")]
     applied = [r for r in rows if r.status in ("ok", "clipped", "predicted")]
     assert applied and all(r.sigma >= prior_x for r in applied)
+    # and their applied errors (the simulated weld robot, against the truth) fit that sigma
+    names = {r.name for r in applied}
+    weld = zip(job.run.tables["weld"].rows, job.applied["weld"], strict=True)
+    z = [np.linalg.norm(e) / r.sigma for r, e in weld if r.name in names]
+    assert max(z) < 4.0
     assert "ill-posed (x)" in job.flags(0)
     beyond = job.corrections.beyond_training
     for i in range(len(sill)):
