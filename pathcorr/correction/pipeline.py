@@ -14,7 +14,12 @@ import numpy as np
 
 from estimation import Estimate, EstimationProblem, EstimationSettings, PriorGraph, estimate, prepare_prior
 from pathcorr.cell.model import Cell
-from pathcorr.correction.pointwise import CorrectionModel, apply
+from pathcorr.correction.pointwise import (
+    BEYOND_TRAINING,
+    CorrectionModel,
+    apply,
+    range_ratio,
+)
 from pathcorr.errors import EstimationError, TrainingError
 from pathcorr.features import extract_batch
 from pathcorr.geometry import correction_between, dof_indices, rotate_correction
@@ -55,7 +60,14 @@ class PointCorrections:
 
     All in each point's training frame (see :class:`pathcorr.cell.model.CorrectionPoint`):
     ``robot_offset`` is ``x - x0`` at the triggers; rows of points whose feature was not
-    found are NaN. :meth:`in_wobj` expresses a result in work-object axes.
+    found are NaN. :meth:`in_wobj` expresses a result in work-object axes. ``observed``
+    (N, 6) bool marks the trained DOFs whose eq. 7/8 value is a measurement; in an
+    unobservable or ill-conditioned DOF (False there) the value is unknown, whatever number
+    the pseudo-inverse gives, and the joint estimate leaves it out (None: all trained DOFs).
+    ``range_ratio`` (N,) is each point's excursion from its training in elemental steps
+    (:func:`pathcorr.correction.pointwise.range_ratio`; NaN without a feature, None if not
+    computed); above :data:`~pathcorr.correction.pointwise.BEYOND_TRAINING` the point is
+    ``beyond_training``.
     """
 
     features: Features
@@ -63,6 +75,15 @@ class PointCorrections:
     eq7: np.ndarray
     eq8: np.ndarray
     R_wobj_train: np.ndarray
+    observed: np.ndarray | None = None
+    range_ratio: np.ndarray | None = None
+
+    @property
+    def beyond_training(self) -> np.ndarray:
+        """(N,) bool: points measured beyond their trained range (linear model extrapolated)."""
+        if self.range_ratio is None:
+            return np.zeros(len(self.eq8), dtype=bool)
+        return np.nan_to_num(self.range_ratio, nan=0.0) > BEYOND_TRAINING
 
     def in_wobj(self, dx_train: np.ndarray) -> np.ndarray:
         """Corrections (N, 6) in training frames -> work-object axes."""
@@ -104,8 +125,18 @@ def correct_features(cell: Cell, model: CorrectionModel, features: Features,
         rotate_correction(p.R_wobj_train.T, correction_between(p.T_wobj_tcp, T))
         for p, T in zip(points, T_wobj_tcp_reported, strict=True)
     ])
+    return point_corrections(model, features, offsets, R)
+
+
+def point_corrections(model: CorrectionModel, features: Features, robot_offset: np.ndarray,
+                      R_wobj_train: np.ndarray) -> PointCorrections:
+    """Eq. 7/8 of a run's features with robot offsets ``x - x0`` (N, 6), what they observe,
+    and their excursion from the training (training frames)."""
     s = features.values
-    return PointCorrections(features, offsets, apply(model, s), apply(model, s, offsets), R)
+    eq7 = apply(model, s)
+    ratio = range_ratio(model, eq7)
+    return PointCorrections(features, robot_offset, eq7, apply(model, s, robot_offset), R_wobj_train,
+                            model.observed, ratio)
 
 
 class PriorCache:
@@ -139,7 +170,9 @@ def estimation_problem(cell: Cell, corrections: PointCorrections, cov: np.ndarra
     """The joint estimation's input from one run's per-point corrections (training frames).
 
     ``cov`` (N, 6, 6) is their noise (:func:`pathcorr.correction.point_noise.correction_covariances`);
-    points whose feature was not found have no measurement.
+    points whose feature was not found have no measurement, and a point's unobservable or
+    ill-conditioned DOFs (``corrections.observed`` False) none either: they enter like
+    untrained ones (``dof_mask`` False), so the prior and the neighbours decide them.
     """
     points = cell.measurement.points
     wobj = cell.workobject
@@ -148,12 +181,15 @@ def estimation_problem(cell: Cell, corrections: PointCorrections, cov: np.ndarra
     mask = np.zeros((len(points), 6), dtype=bool)
     for i, p in enumerate(points):
         mask[i, dof_indices(p.dofs)] = True
+    if corrections.observed is not None:
+        mask &= corrections.observed
+        valid &= mask.any(axis=1)
     return EstimationProblem(
         p_wobj=np.array([p.T_wobj_feature[:3, 3] for p in points]),
         feature=np.array([wobj.feature_index(p.feature) for p in points]),
         arclength=np.array([p.at for p in points]),
         dof_mask=mask,
-        dx=np.where(valid[:, None], dx, 0.0),
+        dx=np.where(valid[:, None] & mask, dx, 0.0),
         valid=valid,
         cov=cov,
         R_wobj_train=corrections.R_wobj_train,
