@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pathcorr.cell.configuration import read_configuration
 from pathcorr.cell.model import (
     CORRECTION_FRAMES,
     ON_REJECT,
@@ -284,6 +285,7 @@ def _measurement(t: Table, wobj: WorkObjectConfig, robots: tuple[RobotConfig, ..
         "speed_mm_s": t.number("speed_mm_s", default=200.0, positive=True),
         "tilt_deg": t.vector("tilt_deg", 3, default=[0.0, 0.0, 0.0]),
     }
+    program_config = read_configuration(t)
     points = []
     entries, tables = _positions(t, wobj)
     for name, feature, at, p, is_end in entries:
@@ -304,6 +306,7 @@ def _measurement(t: Table, wobj: WorkObjectConfig, robots: tuple[RobotConfig, ..
             speed=p.number("speed_mm_s", default=defaults["speed_mm_s"] * 1e3, positive=True),
             T_wobj_tcp=nominal_tcp_on_feature(T_feature, tilt),
             T_wobj_feature=T_feature,
+            configuration=read_configuration(p, default=program_config),
         ))
     for table in tables:
         table.done()

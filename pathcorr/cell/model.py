@@ -14,6 +14,7 @@ import numpy as np
 
 from pathcorr.errors import CellError, unknown_choice
 from pathcorr.geometry import frame_along, make_pose, rot_x, rot_y, rot_z
+from pathcorr.kinematics.configuration import Configuration
 from pathcorr.kinematics.opw import OpwParameters
 from pathcorr.kinematics.robot import Robot
 from pathcorr.sensor.laser import SensorSpec
@@ -183,6 +184,8 @@ class CorrectionPoint:
     speed: float
     T_wobj_tcp: np.ndarray
     T_wobj_feature: np.ndarray
+    configuration: Configuration | None = None
+    """The robot configuration fixed by the cell file; None: the program's (docs/cells.md)."""
 
     @property
     def R_wobj_train(self) -> np.ndarray:

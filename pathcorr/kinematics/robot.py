@@ -60,7 +60,7 @@ class Robot:
     an implementation detail (an instance is not safe to share between threads).
     """
 
-    __slots__ = ("_data", "_limits", "_model", "_name", "_tip_frame", "_tip_id")
+    __slots__ = ("_data", "_limits", "_model", "_name", "_opw", "_tip_frame", "_tip_id")
 
     def __init__(self, model: pin.Model, tip_frame: str, name: str | None = None) -> None:
         """Wrap a copy of ``model``; ``tip_frame`` is the flange frame (e.g. ``tool0``).
@@ -89,6 +89,7 @@ class Robot:
         lower.flags.writeable = False
         upper.flags.writeable = False
         self._limits = (lower, upper)
+        self._opw: OpwParameters | None = None
 
     # ----------------------------------------------------------------- constructors
     @classmethod
@@ -110,7 +111,9 @@ class Robot:
     @classmethod
     def from_opw(cls, params: OpwParameters, name: str = "opw") -> Robot:
         """Robot of OPW geometry (see :mod:`pathcorr.kinematics.opw`); tip frame ``tool0`` = OPW flange."""
-        return cls(build_opw_model(params, name), OPW_TIP_FRAME, name)
+        robot = cls(build_opw_model(params, name), OPW_TIP_FRAME, name)
+        robot._opw = params
+        return robot
 
     # ----------------------------------------------------------------- properties
     @property
@@ -139,6 +142,11 @@ class Robot:
         return self._tip_frame
 
     @property
+    def opw(self) -> OpwParameters | None:
+        """The OPW parameters of a robot built by :meth:`from_opw` (analytic IK), else None."""
+        return self._opw
+
+    @property
     def model(self) -> pin.Model:
         """A copy of the pinocchio model (joint placements, axes, frames)."""
         return pin.Model(self._model)
@@ -157,6 +165,12 @@ class Robot:
         q = self._check_q(q)
         pin.forwardKinematics(self._model, self._data, q)
         return pin.updateFramePlacement(self._model, self._data, self._tip_id).homogeneous
+
+    def joint_frames(self, q: np.ndarray) -> np.ndarray:
+        """Poses (nq, 4, 4) of the joint frames in the base frame at ``q`` (nq,) rad."""
+        q = self._check_q(q)
+        pin.forwardKinematics(self._model, self._data, q)
+        return np.array([M.homogeneous for M in self._data.oMi[1:]])
 
     def fk_batch(self, Q: np.ndarray) -> np.ndarray:
         """Flange poses (n, 4, 4) for joint values ``Q`` (n, nq) rad."""

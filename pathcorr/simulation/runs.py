@@ -22,6 +22,7 @@ import numpy as np
 from pathcorr.cell.model import Cell, RobotConfig, build_robot
 from pathcorr.correction.pipeline import RawRun
 from pathcorr.geometry import apply_correction, dof_indices, inverse, rotate_correction
+from pathcorr.kinematics.configuration import Configuration, ik_in_configuration, walk_configured
 from pathcorr.kinematics.robot import Robot
 from pathcorr.sensor.laser import simulate_profile, simulate_profiles
 from pathcorr.simulation.motion import FlyByPath
@@ -62,13 +63,22 @@ class Mover:
         return cls(config, build_robot(config), truth.robots[config.name],
                    cell.workobject.T_world_wobj, config.home.copy())
 
-    def joints_for(self, T_wobj_tcp: np.ndarray) -> np.ndarray:
-        """Nominal IK (nq,) of a TCP pose in the nominal wobj frame, warm-started."""
-        T_base_flange = (
-            inverse(self.config.T_world_base) @ self.T_world_wobj @ T_wobj_tcp
-            @ inverse(self.config.T_flange_tcp)
-        )
-        self.q = self.nominal.ik(T_base_flange, self.q)
+    def flange_pose(self, T_wobj_tcp: np.ndarray) -> np.ndarray:
+        """``T_base_flange`` (..., 4, 4) of TCP poses in the nominal wobj frame."""
+        return (inverse(self.config.T_world_base) @ self.T_world_wobj @ T_wobj_tcp
+                @ inverse(self.config.T_flange_tcp))
+
+    def joints_for(self, T_wobj_tcp: np.ndarray, configuration: Configuration | None = None,
+                   what: str = "pose") -> np.ndarray:
+        """Nominal IK (nq,) of a TCP pose in the nominal wobj frame, warm-started.
+
+        With ``configuration`` the solution in that configuration (nearest the last joints).
+        """
+        T_base_flange = self.flange_pose(T_wobj_tcp)
+        if configuration is None:
+            self.q = self.nominal.ik(T_base_flange, self.q)
+        else:
+            self.q = ik_in_configuration(self.nominal, T_base_flange, configuration, self.q, what)
         return self.q
 
     def reported(self, q: np.ndarray) -> np.ndarray:
@@ -108,22 +118,28 @@ def _profiles(cell: Cell, T_sensor_feature: np.ndarray, rng: np.random.Generator
     return out
 
 
-def training_measure(cell: Cell, truth: Truth, i: int, rng: np.random.Generator):
+def training_measure(cell: Cell, truth: Truth, i: int, rng: np.random.Generator,
+                     configuration: Configuration | None = None):
     """A ``measure(offset) -> profile`` callable for training correction point ``i``.
 
     The work object stands at its nominal pose; the robot moves to ``x0 + offset``
-    (offset in the point's training frame, rotation about the TCP) and the sensor takes a
-    profile at the true pose (with repeatability noise when the cell has robot errors).
+    (offset in the point's training frame, rotation about the TCP) in ``configuration``
+    (default: the point's configuration in the measurement program's motion plan, so that
+    training and run use the same joints) and the sensor takes a profile at the true pose
+    (with repeatability noise when the cell has robot errors).
     """
+    if configuration is None:
+        configuration = plan_measurement(cell).configurations[i]
     mover = Mover.create(cell, cell.measurement_robot, truth)
     point = cell.measurement.points[i]
     section = cell.workobject.feature(point.feature).section
-    mover.joints_for(point.T_wobj_tcp)
+    what = f"training of point {point.name!r}"
+    mover.joints_for(point.T_wobj_tcp, configuration, what)
     noise = cell.simulation.robot_errors
 
     def measure(offset: np.ndarray) -> np.ndarray:
         T_cmd = apply_correction(point.T_wobj_tcp, rotate_correction(point.R_wobj_train, offset))
-        true_tcp = mover.actual(mover.joints_for(T_cmd), rng if noise else None)
+        true_tcp = mover.actual(mover.joints_for(T_cmd, configuration, what), rng if noise else None)
         return simulate_profile(_sensor_feature(cell, point.T_wobj_feature, true_tcp), section,
                                 cell.sensor.spec, rng)
 
@@ -140,8 +156,9 @@ class MeasurementPlan:
 
     ``q`` (N, nq) joints at the triggers (nominal IK of the path), ``reported`` (N, 4, 4)
     the TCP poses it reports there, ``dq_ds`` (N, nq) the joint rate per metre of path at
-    each trigger (to place the capture ``speed * dt`` later), ``trigger_time`` (N,) s and
-    ``motion_time`` s.
+    each trigger (to place the capture ``speed * dt`` later), ``trigger_time`` (N,) s,
+    ``motion_time`` s and ``configurations`` (N,) the robot configuration at each trigger
+    (what the controller reports with the point).
     """
 
     mode: str
@@ -151,10 +168,18 @@ class MeasurementPlan:
     speed: np.ndarray
     trigger_time: np.ndarray
     motion_time: float
+    configurations: tuple[Configuration, ...] = ()
 
 
-def plan_measurement(cell: Cell, mode: str = "flyby") -> MeasurementPlan:
-    """Plan the measurement program's motion once: ``mode`` is ``"flyby"`` or ``"stop"``."""
+def plan_measurement(cell: Cell, mode: str = "flyby",
+                     configurations: list[Configuration | None] | None = None) -> MeasurementPlan:
+    """Plan the measurement program's motion once: ``mode`` is ``"flyby"`` or ``"stop"``.
+
+    Every point is reached in its configuration: ``configurations[i]`` if given (a robot
+    program that forces one), else the cell file's, else the previous point's flags (the
+    first point: those of its IK from home), see
+    :func:`pathcorr.kinematics.configuration.walk_configured`.
+    """
     if mode not in MOTION_MODES:
         raise ValueError(f"unknown motion mode {mode!r}; valid choices: {', '.join(MOTION_MODES)}")
     points = cell.measurement.points
@@ -165,20 +190,22 @@ def plan_measurement(cell: Cell, mode: str = "flyby") -> MeasurementPlan:
     config = cell.measurement_robot
     nominal = build_robot(config)
     mover = Mover(config, nominal, nominal, cell.workobject.T_world_wobj, config.home.copy())
-    q, dq = [], []
-    for i in range(len(points)):
-        q.append(mover.joints_for(path.pose_near(i, 0.0)).copy())
-        ahead = mover.joints_for(path.pose_near(i, _DS))
-        behind = mover.joints_for(path.pose_near(i, -_DS))
+    wanted = [p.configuration for p in points] if configurations is None else list(configurations)
+    at = np.stack([mover.flange_pose(path.pose_near(i, 0.0)) for i in range(len(points))])
+    q, confs = walk_configured(nominal, at, wanted, config.home, [p.name for p in points])
+    dq = []
+    for i, c in enumerate(confs):
+        mover.q = q[i]
+        ahead = mover.joints_for(path.pose_near(i, _DS), c, f"point {points[i].name!r}")
+        mover.q = q[i]
+        behind = mover.joints_for(path.pose_near(i, -_DS), c, f"point {points[i].name!r}")
         dq.append((ahead - behind) / (2 * _DS))
-        mover.q = q[-1]
-    q = np.array(q)
     reported = np.stack([mover.reported(qi) for qi in q])
     if mode == "flyby":
         times, total = path.trigger_times(), path.flyby_time()
-        return MeasurementPlan(mode, q, reported, np.array(dq), speed, times, total)
+        return MeasurementPlan(mode, q, reported, np.array(dq), speed, times, total, confs)
     return MeasurementPlan(mode, q, reported, np.zeros_like(q), speed, path.stop_and_go_times(),
-                           path.stop_and_go_time())
+                           path.stop_and_go_time(), confs)
 
 
 def simulate_measurement_run(

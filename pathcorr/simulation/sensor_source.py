@@ -27,7 +27,8 @@ class SimulatedSensor:
 
     def training_profile(self, point: int, offset: np.ndarray) -> np.ndarray:
         if point not in self._measure:
-            self._measure[point] = training_measure(self.cell, self.truth, point, self.rng)
+            self._measure[point] = training_measure(self.cell, self.truth, point, self.rng,
+                                                    self.plan.configurations[point])
         return self._measure[point](offset)
 
     def run_profiles(self, triggers: np.ndarray) -> np.ndarray:
