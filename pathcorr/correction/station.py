@@ -16,12 +16,14 @@ import numpy as np
 
 from estimation import EstimationSettings
 from pathcorr.cell.model import Cell
-from pathcorr.correction.pipeline import PriorCache, RunResult, process_run
+from pathcorr.correction.configuration_check import CONFIG_CHANGED, changed_points, mark_failed
+from pathcorr.correction.pipeline import PriorCache, RunResult, extract_features, process_run
 from pathcorr.correction.point_noise import cell_feature_noise, correction_covariances
 from pathcorr.correction.pointwise import CorrectionModel
 from pathcorr.correction.training import PointTraining, train_from_samples
 from pathcorr.errors import NoRunError, OutOfOrderError, UnknownPointError
 from pathcorr.features import extract
+from pathcorr.kinematics.configuration import Configuration
 from planner.distribute import CellPlan, distribute, plan_cell
 
 
@@ -45,6 +47,8 @@ class _Collecting:
     values: list[np.ndarray] = field(default_factory=list)
     reported: dict[int, np.ndarray] = field(default_factory=dict)
     triggers: dict[int, int] = field(default_factory=dict)
+    configuration: Configuration | None = None
+    configurations: dict[int, Configuration] = field(default_factory=dict)
 
 
 class Station:
@@ -64,6 +68,8 @@ class Station:
         self.on_run = on_run
         self.settings = settings or EstimationSettings()
         self.trainings: list[PointTraining | None] = [None] * len(cell.measurement.points)
+        # The robot configuration each point was trained in (None: not reported).
+        self.trained_configurations: list[Configuration | None] = [None] * len(cell.measurement.points)
         self.runs: list[RunResult] = []
         self._training: _Collecting | None = None
         self._run: _Collecting | None = None
@@ -79,9 +85,13 @@ class Station:
             raise UnknownPointError(f"point index {point} outside 0..{n - 1}")
         return point
 
-    def train_begin(self, point: int) -> None:
-        """Start training ``point``: the samples that follow belong to it."""
-        self._training = _Collecting(point=self._point(point))
+    def train_begin(self, point: int, configuration: Configuration | None = None) -> None:
+        """Start training ``point``: the samples that follow belong to it.
+
+        ``configuration``: the robot configuration the point is trained in (if reported);
+        a run that reaches the point in another one is flagged ``config-changed``.
+        """
+        self._training = _Collecting(point=self._point(point), configuration=configuration)
 
     def measure_at(self, offset: np.ndarray) -> np.ndarray:
         """One training sample at ``offset`` (6,) m/rad, training frame; returns its features."""
@@ -104,6 +114,7 @@ class Station:
         training = train_from_samples(np.array(t.offsets), np.array(t.values), point.dofs,
                                       value_sigma=sigma)
         self.trainings[t.point] = training
+        self.trained_configurations[t.point] = t.configuration
         self._models = None
         return training
 
@@ -130,11 +141,17 @@ class Station:
         self._run = _Collecting(workobject=workobject)
         return len(self.runs) + 1
 
-    def measure_point(self, point: int, T_wobj_tcp_reported: np.ndarray, trigger: int) -> None:
-        """The robot passed ``point`` and reported its pose (4, 4) at trigger ``trigger``."""
+    def measure_point(self, point: int, T_wobj_tcp_reported: np.ndarray, trigger: int,
+                      configuration: Configuration | None = None) -> None:
+        """The robot passed ``point`` and reported its pose (4, 4) at trigger ``trigger``.
+
+        ``configuration``: the robot configuration it passed the point in (if reported).
+        """
         if self._run is None:
             raise OutOfOrderError("MEASURE_POINT outside a measurement run")
         i = self._point(point)
+        if configuration is not None:
+            self._run.configurations[i] = configuration
         self._run.reported[i] = np.asarray(T_wobj_tcp_reported, dtype=float)
         self._run.triggers[i] = int(trigger)
 
@@ -151,12 +168,16 @@ class Station:
         triggers = np.array([run.triggers[i] for i in range(len(points))])
         profiles = self.sensor.run_profiles(triggers)
         reported = np.stack([run.reported[i] for i in range(len(points))])
+        changed = changed_points(self.trained_configurations,
+                                 [run.configurations.get(i) for i in range(len(points))])
+        features = mark_failed(extract_features(self.cell, profiles), changed, CONFIG_CHANGED)
         model, cov = self.correction_models()
         last = self.runs[-1].tables if self.runs else None
         plan = self.planning()
         result = process_run(self.cell, model, cov, profiles, reported, run_id=len(self.runs) + 1,
                              workobject=run.workobject, settings=self.settings,
-                             distribute=lambda est: distribute(plan, est, last), prior_for=self._prior)
+                             distribute=lambda est: distribute(plan, est, last), prior_for=self._prior,
+                             features=features)
         self.runs.append(result)
         if self.on_run is not None:
             self.on_run(tuple(t for t in self.trainings if t is not None), result)

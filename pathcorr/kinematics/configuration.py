@@ -13,14 +13,17 @@ being its x-z plane):
 * ``elbow`` +1 "up" when ``(p3 - p2) x (wc - p3)`` points along +y1 (the forearm turned
   from the upper arm as at the usual home pose, elbow above the shoulder-wrist line for a
   front arm), -1 "down"; zero at the elbow singularity (upper arm and forearm aligned);
-* ``wrist`` +1 "noflip" when ``q5 >= 0``, -1 "flip";
+* ``wrist`` +1 "noflip" when ``q5 - q5_0`` (wrapped to (-pi, pi]) is >= 0, -1 "flip",
+  ``q5_0`` being the joint value of the stretched (singular) wrist: ``signs5 * offsets5``
+  on an OPW robot, 0 on a URDF robot (the ROS-Industrial convention; ABB and KUKA code
+  the sign of axis 5);
 * ``turns`` (nq,) ``floor((q_i + pi) / 2 pi)`` for joints whose range exceeds 360 deg, 0 for
   the others (their value is fixed by the pose within their limits).
 
 Vendor codes (see docs/cells.md):
 
 * KUKA ``Status``: bit 0 set when the wrist centre is behind axis 1 (overhead area), bit 1
-  set when A3 >= phi (elbow up), bit 2 set when A5 <= 0 (flip). KUKA ``Turn`` (bit i-1 set
+  set when A3 >= phi (elbow up), bit 2 set when A5 < 0 (flip). KUKA ``Turn`` (bit i-1 set
   when A_i < 0) is a partition of the joint values by sign, not by turn: it is computed
   from joint values (:func:`kuka_turn`), not converted from ``turns``.
 * ABB ``confdata``: ``cfx = 4 * back + 2 * (elbow down: wrist centre behind the lower arm)
@@ -150,8 +153,9 @@ def configuration_of(robot: Robot, q: np.ndarray) -> Configuration:
     p2, p3, wc = F[1, :3, 3], F[2, :3, 3], F[4, :3, 3]
     x_wc = float(R1[:, 0] @ (wc - o1))
     n_elbow = float(np.cross(p3 - p2, wc - p3) @ R1[:, 1])
+    q5_0 = 0.0 if robot.opw is None else robot.opw.signs[4] * robot.opw.offsets[4]
     return Configuration(1 if x_wc >= 0.0 else -1, 1 if n_elbow >= 0.0 else -1,
-                         1 if q[4] >= 0.0 else -1, turns_of(robot, q))
+                         1 if np.angle(np.exp(1j * (q[4] - q5_0))) >= 0.0 else -1, turns_of(robot, q))
 
 
 def kuka_turn(q: np.ndarray) -> int:

@@ -18,7 +18,7 @@ def train_station(cell: Cell, sensor: SimulatedSensor) -> Station:
     """A station with every correction point trained from ``sensor`` (program order)."""
     station = Station(cell, sensor)
     for i, p in enumerate(cell.measurement.points):
-        station.train_begin(i)
+        station.train_begin(i, sensor.plan.configurations[i])
         for offset in training_offsets(p.dofs, dict(zip(p.dofs, p.steps, strict=True))):
             station.measure_at(offset)
         station.train_end()
@@ -29,5 +29,5 @@ def measure(station: Station, sensor: SimulatedSensor, workobject: str) -> RunRe
     """One measurement run of the station's cell through the station, as a robot would."""
     station.run_begin(workobject)
     for i, T in enumerate(sensor.plan.reported):
-        station.measure_point(i, T, trigger=i + 1)
+        station.measure_point(i, T, trigger=i + 1, configuration=sensor.plan.configurations[i])
     return station.run_end()
