@@ -1,0 +1,137 @@
+"""A point run in another robot configuration than it was trained in is flagged, never sent ok."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from pathcorr.cell.loader import load_cell, parse_cell
+from pathcorr.cell.model import build_robot
+from pathcorr.correction.configuration_check import CONFIG_CHANGED
+from pathcorr.errors import CellError
+from pathcorr.kinematics.configuration import Configuration, configuration_of
+from pathcorr.simulation.controller import measure, train_station
+from pathcorr.simulation.runs import Mover, plan_measurement
+from pathcorr.simulation.sensor_source import SimulatedSensor
+
+FLIPPED = (4, 17, 30)
+
+
+@pytest.fixture(scope="module")
+def trained():
+    cell = load_cell()
+    sensor = SimulatedSensor(cell)
+    return cell, sensor, train_station(cell, sensor)
+
+
+def _relying_rows(station, points):
+    """(status, relies on a flipped point) of every application row."""
+    out = []
+    for plan in station.planning().programs:
+        table = station.runs[-1].tables[plan.program.name]
+        relies = np.isin(plan.relies_on, list(points)).any(axis=1)
+        out += list(zip(table.statuses, relies, strict=True))
+    return out
+
+
+def test_the_plan_keeps_one_configuration_and_training_uses_it(trained):
+    cell, sensor, station = trained
+    plan = sensor.plan
+    flags = {c.flags for c in plan.configurations}
+    assert len(flags) == 1  # never flips along the path
+    nominal = build_robot(cell.measurement_robot)
+    for i, c in enumerate(plan.configurations):
+        assert configuration_of(nominal, plan.q[i]) == c
+        assert station.trained_configurations[i] == c
+        # the simulated training reaches x0 with the plan's joints (the trigger pose of a
+        # fly-by path is within a fraction of a mm of x0; another branch is radians away)
+        mover = Mover.create(cell, cell.measurement_robot, sensor.truth)
+        q = mover.joints_for(cell.measurement.points[i].T_wobj_tcp, c)
+        assert np.abs(q - plan.q[i]).max() < 1e-2
+
+
+def test_no_change_flags_nothing(trained):
+    cell, sensor, station = trained
+    result = measure(station, sensor, "same")
+    assert CONFIG_CHANGED not in result.corrections.features.reason
+
+
+def test_forced_wrist_flip_is_flagged_at_exactly_those_points_and_no_row_on_them_is_ok(trained):
+    cell, sensor, station = trained
+    plan = sensor.plan
+    before = measure(station, sensor, "before")
+    wanted = [Configuration(c.shoulder, c.elbow, -c.wrist) if i in FLIPPED else c
+              for i, c in enumerate(plan.configurations)]
+    sensor.plan = plan_measurement(cell, "flyby", wanted)
+    try:
+        assert [i for i, c in enumerate(sensor.plan.configurations) if c != plan.configurations[i]] \
+            == list(FLIPPED)
+        # the robot really moves differently there: joints 4 and 6 by about 180 deg
+        assert np.all(np.abs(sensor.plan.q[list(FLIPPED), 3] - plan.q[list(FLIPPED), 3]) > 2.5)
+        result = measure(station, sensor, "flipped")
+    finally:
+        sensor.plan = plan
+    f = result.corrections.features
+    flagged = [i for i, r in enumerate(f.reason) if r == CONFIG_CHANGED]
+    assert flagged == list(FLIPPED)
+    assert not np.any(f.ok[list(FLIPPED)])
+    others = np.setdiff1d(np.arange(len(f.ok)), FLIPPED)
+    assert np.array_equal(f.ok[others], before.corrections.features.ok[others])
+    assert not np.any(result.estimate.problem.valid[list(FLIPPED)])
+    assert np.all(np.isfinite(result.estimate.corrections[list(FLIPPED)]))  # filled from neighbours
+    rows = _relying_rows(station, FLIPPED)
+    relying = [s for s, r in rows if r]
+    assert relying  # the flipped points carry application rows ...
+    assert "ok" not in relying  # ... none of which goes out as ok
+    assert any(s == "ok" for s, r in rows if not r)
+
+
+CONFIG_CELL = """
+[programs.measure]
+config = { shoulder = "front", elbow = "up", wrist = "flip" }
+"""
+
+
+def _with_measure_config(text: str):
+    import tomllib
+
+    from pathcorr.cell.loader import default_cell_path
+    data = tomllib.loads(default_cell_path().read_text())
+    extra = tomllib.loads(text)["programs"]["measure"]
+    data["programs"]["measure"].update({k: v for k, v in extra.items() if k != "series"})
+    for k, v in extra.get("series", {}).items():
+        data["programs"]["measure"]["series"][int(k)].update(v)
+    return parse_cell(data, "test.toml", default_cell_path().parent)
+
+
+def test_cell_file_configuration_per_program_and_series_is_kept_by_the_plan():
+    cell = _with_measure_config(CONFIG_CELL)
+    assert all(p.configuration == Configuration("front", "up", "flip") for p in cell.measurement.points)
+    plan = plan_measurement(cell)
+    assert {c.flags for c in plan.configurations} == {(1, 1, -1)}
+    cell = _with_measure_config("[programs.measure.series.1]\nconfig = { kuka_status = 6 }\n")
+    roof = [i for i, p in enumerate(cell.measurement.points) if p.feature == "roof"]
+    assert all(cell.measurement.points[i].configuration.kuka_status() == 6 for i in roof)
+    assert cell.measurement.points[0].configuration is None
+    plan = plan_measurement(cell)
+    assert {plan.configurations[i].wrist for i in roof} == {-1}
+    assert plan.configurations[0].wrist == 1
+
+
+@pytest.mark.parametrize("text, match", [
+    ('[programs.measure]\nconfig = { shoulder = "front", elbow = "sideways", wrist = "flip" }\n',
+     "programs.measure.config.elbow: expected one of up, down"),
+    ('[programs.measure]\nconfig = { kuka_status = 9 }\n', "kuka_status: expected an integer <= 7"),
+    ('[programs.measure]\nconfig = { abb_confdata = [0, 0] }\n', "abb_confdata: expected 4 integers"),
+    ('[programs.measure]\nconfig = { wrist = "flip", shoulder = "front", elbow = "up", extra = 1 }\n',
+     "config.extra: unknown key"),
+])
+def test_bad_configuration_fields_are_named(text, match):
+    with pytest.raises(CellError, match=match):
+        _with_measure_config(text)
+
+
+def test_abb_confdata_in_a_cell_fixes_turns():
+    cell = _with_measure_config("[programs.measure]\nconfig = { abb_confdata = [0, 0, 0, 1] }\n")
+    assert cell.measurement.points[0].configuration == replace(
+        Configuration("front", "up", "flip"), turns=(0, 0, 0, 0, 0, 0))
