@@ -220,12 +220,31 @@ def ik_in_configuration(robot: Robot, T_base_flange: np.ndarray, configuration: 
     return q
 
 
+def ik_near_home(robot: Robot, T_base_flange: np.ndarray, q_home: np.ndarray,
+                 what: str = "pose") -> np.ndarray:
+    """Joint values (nq,) of ``T_base_flange`` (4, 4) by damped least squares from ``q_home``;
+    where that fails on an OPW robot, the analytic solution (any configuration) nearest
+    ``q_home`` within the joint limits. Errors name ``what``."""
+    try:
+        return robot.ik(T_base_flange, q_home)
+    except KinematicsError as exc:
+        if robot.opw is None:
+            raise KinematicsError(f"{what}: {exc}") from exc
+        found = [q for q in (_representative(robot, s, None, q_home) for s in opw_ik(robot.opw, T_base_flange)
+                             if not np.any(np.isnan(s))) if q is not None]
+        if not found:
+            raise KinematicsError(f"{what}: {exc}; no analytic solution within the joint limits "
+                                  "either") from exc
+        return min(found, key=lambda q: float(np.linalg.norm(q - q_home)))
+
+
 def walk_configured(robot: Robot, T_base_flange: np.ndarray, wanted: list[Configuration | None],
                     q_home: np.ndarray, names: list[str]) -> tuple[np.ndarray, tuple[Configuration, ...]]:
     """Joint values (N, nq) and configurations of a path of flange poses (N, 4, 4), in order.
 
     ``wanted[i]`` fixes point ``i``'s configuration; None keeps the previous point's flags
-    (the first point: those of its IK from ``q_home``). Turns left free follow the path (the
+    (the first point: those of its damped least-squares IK from ``q_home``, or on an OPW
+    robot where that fails the analytic solution nearest ``q_home``). Turns left free follow the path (the
     turn nearest the previous point's joints), so the path never flips.
     """
     qs, configs = [], []
@@ -234,10 +253,7 @@ def walk_configured(robot: Robot, T_base_flange: np.ndarray, wanted: list[Config
     for i, T in enumerate(T_base_flange):
         want = wanted[i] if wanted[i] is not None else (previous.branch() if previous else None)
         if want is None:
-            try:
-                q = robot.ik(T, q_prev)
-            except KinematicsError as exc:
-                raise KinematicsError(f"point {names[i]!r}: {exc}") from exc
+            q = ik_near_home(robot, T, q_prev, f"point {names[i]!r}")
         else:
             q = ik_in_configuration(robot, T, want, q_prev, f"point {names[i]!r}")
         previous = configuration_of(robot, q)

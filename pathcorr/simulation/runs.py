@@ -119,27 +119,32 @@ def _profiles(cell: Cell, T_sensor_feature: np.ndarray, rng: np.random.Generator
 
 
 def training_measure(cell: Cell, truth: Truth, i: int, rng: np.random.Generator,
-                     configuration: Configuration | None = None):
+                     configuration: Configuration | None = None, q_seed: np.ndarray | None = None):
     """A ``measure(offset) -> profile`` callable for training correction point ``i``.
 
     The work object stands at its nominal pose; the robot moves to ``x0 + offset``
-    (offset in the point's training frame, rotation about the TCP) in ``configuration``
-    (default: the point's configuration in the measurement program's motion plan, so that
-    training and run use the same joints) and the sensor takes a profile at the true pose
-    (with repeatability noise when the cell has robot errors).
+    (offset in the point's training frame, rotation about the TCP) in ``configuration``'s
+    branch, each joint on the turn nearest ``q_seed`` (default for both: the point's in the
+    measurement program's motion plan, so that training and run use the same joints), and
+    the sensor takes a profile at the true pose (with repeatability noise when the cell has
+    robot errors).
     """
-    if configuration is None:
-        configuration = plan_measurement(cell).configurations[i]
+    if configuration is None or q_seed is None:
+        plan = plan_measurement(cell)
+        configuration, q_seed = plan.configurations[i], plan.q[i]
+    branch = configuration.branch()  # a point at +-180 deg may cross a turn boundary
     mover = Mover.create(cell, cell.measurement_robot, truth)
     point = cell.measurement.points[i]
     section = cell.workobject.feature(point.feature).section
     what = f"training of point {point.name!r}"
-    mover.joints_for(point.T_wobj_tcp, configuration, what)
+    mover.q = np.asarray(q_seed, dtype=float).copy()
+    q_point = mover.joints_for(point.T_wobj_tcp, branch, what).copy()
     noise = cell.simulation.robot_errors
 
     def measure(offset: np.ndarray) -> np.ndarray:
         T_cmd = apply_correction(point.T_wobj_tcp, rotate_correction(point.R_wobj_train, offset))
-        true_tcp = mover.actual(mover.joints_for(T_cmd, configuration, what), rng if noise else None)
+        mover.q = q_point
+        true_tcp = mover.actual(mover.joints_for(T_cmd, branch, what), rng if noise else None)
         return simulate_profile(_sensor_feature(cell, point.T_wobj_feature, true_tcp), section,
                                 cell.sensor.spec, rng)
 
@@ -196,9 +201,9 @@ def plan_measurement(cell: Cell, mode: str = "flyby",
     dq = []
     for i, c in enumerate(confs):
         mover.q = q[i]
-        ahead = mover.joints_for(path.pose_near(i, _DS), c, f"point {points[i].name!r}")
+        ahead = mover.joints_for(path.pose_near(i, _DS), c.branch(), f"point {points[i].name!r}")
         mover.q = q[i]
-        behind = mover.joints_for(path.pose_near(i, -_DS), c, f"point {points[i].name!r}")
+        behind = mover.joints_for(path.pose_near(i, -_DS), c.branch(), f"point {points[i].name!r}")
         dq.append((ahead - behind) / (2 * _DS))
     reported = np.stack([mover.reported(qi) for qi in q])
     if mode == "flyby":

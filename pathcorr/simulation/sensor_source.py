@@ -28,7 +28,7 @@ class SimulatedSensor:
     def training_profile(self, point: int, offset: np.ndarray) -> np.ndarray:
         if point not in self._measure:
             self._measure[point] = training_measure(self.cell, self.truth, point, self.rng,
-                                                    self.plan.configurations[point])
+                                                    self.plan.configurations[point], self.plan.q[point])
         return self._measure[point](offset)
 
     def run_profiles(self, triggers: np.ndarray) -> np.ndarray:
