@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pathcorr.cell.model import Cell
+from pathcorr.correction.configuration_check import CONFIG_CHANGED
 from pathcorr.correction.pipeline import RunResult
 from pathcorr.correction.training import PointTraining
 from pathcorr.geometry import dof_indices
@@ -93,10 +94,11 @@ class JobResult:
         return np.sum(np.where(self.dof_mask[:, :3], np.diagonal(C_train, axis1=1, axis2=2), 0.0), axis=1)
 
     def flags(self, i: int) -> list[str]:
-        """Flags of correction point ``i``: no feature, ill-posed, nonlinear, outlier."""
+        """Flags of correction point ``i``: no feature, config-changed, ill-posed, nonlinear, outlier."""
         out = []
         if not self.corrections.features.ok[i]:
-            out.append(f"no feature ({self.corrections.features.reason[i]})")
+            reason = self.corrections.features.reason[i]
+            out.append(reason if reason == CONFIG_CHANGED else f"no feature ({reason})")
         t = self.trainings[i]
         if t.is_ill_posed:
             out.append("ill-posed" + (f" ({','.join(t.unobservable)})" if t.unobservable else ""))
