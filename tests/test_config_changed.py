@@ -1,13 +1,14 @@
 """A point run in another robot configuration than it was trained in is flagged, never sent ok."""
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from pathcorr.cell.loader import load_cell, parse_cell
 from pathcorr.cell.model import build_robot
-from pathcorr.correction.configuration_check import CONFIG_CHANGED
+from pathcorr.correction.configuration_check import CONFIG_CHANGED, changed_points, mark_failed
 from pathcorr.errors import CellError
 from pathcorr.kinematics.configuration import Configuration, configuration_of
 from pathcorr.simulation.controller import measure, train_station
@@ -135,3 +136,43 @@ def test_abb_confdata_in_a_cell_fixes_turns():
     cell = _with_measure_config("[programs.measure]\nconfig = { abb_confdata = [0, 0, 0, 1] }\n")
     assert cell.measurement.points[0].configuration == replace(
         Configuration("front", "up", "flip"), turns=(0, 0, 0, 0, 0, 0))
+
+
+def test_changed_points_compare_only_what_both_sides_reported():
+    a = Configuration("front", "up", "noflip", (0, 0, 0, 0, 0, 0))
+    flip = Configuration("front", "up", "flip")
+    turned = replace(a, turns=(0, 0, 0, 1, 0, 0))
+    got = changed_points([a, a, a, None, a, a], [a, flip, None, flip, turned, a.branch()])
+    assert got.tolist() == [False, True, False, False, True, False]
+
+
+def test_mark_failed_keeps_the_other_points():
+
+    from pathcorr.correction.pipeline import Features
+    f = Features(np.arange(9.0).reshape(3, 3), np.array([True, True, False]), ("", "", "no edge"),
+                 np.full(3, 1e-5))
+    out = mark_failed(f, np.array([True, False, False]), CONFIG_CHANGED)
+    assert out.reason == (CONFIG_CHANGED, "", "no edge")
+    assert out.ok.tolist() == [False, True, False]
+    assert np.all(np.isnan(out.values[0])) and np.array_equal(out.values[1], f.values[1])
+
+
+UPRIGHT = Path(__file__).resolve().parent / "data" / "upright-irb2400.toml"
+
+
+def test_upright_cell_is_flip_prone_from_home_but_trained_in_the_plans_branch():
+    from benchmarks.config_flips import home_configurations
+    cell = load_cell(UPRIGHT)
+    plan = plan_measurement(cell)
+    home = home_configurations(cell)
+    other = sum(c.flags != p.flags for (c, _), p in zip(home, plan.configurations, strict=True))
+    assert other >= 30  # per-point IK from home would train these in another branch
+    assert len({c.flags for c in plan.configurations}) == 1
+
+
+@pytest.mark.slow
+def test_upright_cell_joint_estimate_is_honest_with_one_configuration():
+    from pathcorr.simulation.montecarlo import monte_carlo
+    mc = monte_carlo(load_cell(UPRIGHT), runs=2, seed=1, with_bound=False)
+    ratio = mc.rms(mc.joint) / mc.rms_of_variance(mc.predicted)
+    assert 0.6 < ratio < 1.5
