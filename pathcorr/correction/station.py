@@ -150,6 +150,7 @@ class Station:
         if self._run is None:
             raise OutOfOrderError("MEASURE_POINT outside a measurement run")
         i = self._point(point)
+        self._run.configurations.pop(i, None)  # a point measured twice keeps the later report
         if configuration is not None:
             self._run.configurations[i] = configuration
         self._run.reported[i] = np.asarray(T_wobj_tcp_reported, dtype=float)
