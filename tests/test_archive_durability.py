@@ -94,7 +94,8 @@ def test_a_writer_killed_mid_run_leaves_earlier_runs_intact(tmp_path, record):
     assert [infos[f"run-00{i}"].status for i in range(3)] == [COMPLETE] * 3
     assert infos["run-003"].status == INCOMPLETE and infos["run-003"].summary is not None
     written = [p for p in (root / "runs/run-003").glob("*/c") if any(p.rglob("*"))]
-    assert 4 <= len(written) < 10  # the kill came in the middle of the run's arrays
+    complete = [p for p in (root / "runs/run-000").glob("*/c") if any(p.rglob("*"))]
+    assert 4 <= len(written) < len(complete)  # the kill came in the middle of the run's arrays
     for i in range(3):
         run = read_run(archive, f"run-00{i}")
         assert run.workobject_id == f"body-{i}"
