@@ -1,21 +1,12 @@
-"""Shared fixtures: the robot models in ../shared/robots and the embedded default cell."""
+"""Shared fixtures: the embedded default cell and its default job, each built once per session.
+
+The robot models the tests use ship in ``tests/data/`` (``tests/robot_models.py``); the
+third-party models beside the checkout are used only by tests marked ``shared``.
+"""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
-
-ROBOTS_DIR = Path(__file__).resolve().parents[2] / "shared" / "robots"
-"""Real industrial URDFs and OPW parameter files, shared outside the repository."""
-
-
-@pytest.fixture(scope="session")
-def robots_dir() -> Path:
-    """The shared robot models directory; skips the test when it is absent."""
-    if not ROBOTS_DIR.is_dir():
-        pytest.skip(f"shared robot models not found at {ROBOTS_DIR}")
-    return ROBOTS_DIR
 
 
 @pytest.fixture(scope="session")
@@ -28,3 +19,15 @@ def default_cell():
     from pathcorr.cell.loader import load_cell
 
     return load_cell()
+
+
+@pytest.fixture(scope="session")
+def default_job(default_cell):
+    """``run_job(default_cell)`` with the cell's own seed, fly-by (what ``pathcorr run`` does), once.
+
+    A :class:`pathcorr.simulation.job.JobResult` shared by every test that asks for it: read it,
+    never change its arrays in place (copy first).
+    """
+    from pathcorr.simulation.job import run_job
+
+    return run_job(default_cell)

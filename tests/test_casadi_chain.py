@@ -1,28 +1,38 @@
-"""CasADi forward-kinematics chain against pinocchio, for URDF, OPW and perturbed robots."""
+"""CasADi forward-kinematics chain against pinocchio, for URDF, OPW and perturbed robots.
+
+The project's own models by default; the third-party ones too with ``pytest -m shared``.
+"""
 
 from __future__ import annotations
 
 import casadi as ca
 import numpy as np
 import pytest
-from test_robot import OPW_FILES, ROBOTS_DIR, URDFS, opw_params_from_yaml
+from test_robot import OPW_CASES, URDF_CASES, load_urdf_case, opw_case_params
 
 from pathcorr.kinematics.robot import Robot
 from planner.casadi_chain import casadi_fk
 
 
-def _robots() -> list[tuple[str, str]]:
-    return [("urdf", f) for f in URDFS] + [("opw", f) for f in OPW_FILES]
+def _cases() -> list:
+    """(kind, case) pairs; the shared cases keep their mark."""
+    out = []
+    for kind, cases in (("urdf", URDF_CASES), ("opw", OPW_CASES)):
+        for case in cases:
+            if isinstance(case, str):
+                out.append(pytest.param((kind, case), id=f"{kind}-{case}"))
+            else:
+                out.append(pytest.param((kind, case.values[0]), marks=case.marks, id=f"{kind}-{case.id}"))
+    return out
 
 
-@pytest.fixture(scope="module", params=_robots(), ids=lambda p: p[1])
+@pytest.fixture(scope="module", params=_cases())
 def robot(request) -> Robot:
-    if not ROBOTS_DIR.is_dir():
-        pytest.skip(f"shared robot models not found at {ROBOTS_DIR}")
-    kind, file = request.param
+    kind, case = request.param
     if kind == "urdf":
-        return Robot.from_urdf(ROBOTS_DIR / file)
-    return Robot.from_opw(opw_params_from_yaml(ROBOTS_DIR / file), name=file)
+        return load_urdf_case(case)
+    params, name = opw_case_params(case)
+    return Robot.from_opw(params, name=name)
 
 
 def _assert_chain_matches(robot: Robot, seed: int) -> None:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from robot_models import urdf_path
 from scipy.spatial.transform import Rotation
 
 from pathcorr.cell.loader import default_cell_path, load_cell, parse_cell
@@ -463,8 +464,8 @@ def _with_urdf(robot: str, urdf: str) -> str:
     return DEFAULT_TEXT[:start] + block + DEFAULT_TEXT[end:]
 
 
-def test_urdf_robot_cell_loads(tmp_path, robots_dir):
-    urdf = robots_dir / "kuka_kr16_2.urdf"
+def test_urdf_robot_cell_loads(tmp_path):
+    urdf = urdf_path("kuka_kr16_2")  # the project's own KR 16-2 model (tests/robot_models.py)
     absolute = tmp_path / "absolute.toml"
     absolute.write_text(_with_urdf("clean1", str(urdf)))
     cell = load_cell(absolute)

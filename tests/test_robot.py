@@ -1,5 +1,10 @@
-"""Robot kinematics: real URDFs, OPW models against the paper's equations, IK, Jacobian,
-perturbed "true robots", bad input."""
+"""Robot kinematics: the project's own URDF and OPW models (tests/robot_models.py), OPW
+models against the paper's equations, IK, Jacobian, perturbed "true robots", bad input.
+
+The same tests run on the third-party ROS-Industrial models in ``../shared/robots`` when
+asked for: ``pytest -m shared`` (deselected by default; CI runs them when the directory
+exists).
+"""
 
 from __future__ import annotations
 
@@ -11,6 +16,7 @@ import pinocchio as pin
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from robot_models import NAMES, opw_parameters, urdf_path
 
 from pathcorr.errors import KinematicsError
 from pathcorr.geometry import log_so3, rot_y, rot_z
@@ -18,12 +24,40 @@ from pathcorr.kinematics.opw import OpwParameters
 from pathcorr.kinematics.robot import Robot
 
 ROBOTS_DIR = Path(__file__).resolve().parents[2] / "shared" / "robots"
-URDFS = ("kuka_kr16_2.urdf", "kuka_kr210l150.urdf", "abb_irb2400.urdf")
-OPW_FILES = ("fanuc_m20ia_opw.yaml", "kuka_kr6r900_2_opw.yaml")
+"""Third-party robot models beside the checkout (not part of the project)."""
+SHARED_URDFS = ("kuka_kr16_2.urdf", "kuka_kr210l150.urdf", "abb_irb2400.urdf")
+SHARED_OPW_FILES = ("fanuc_m20ia_opw.yaml", "kuka_kr6r900_2_opw.yaml")
 
-needs_robots = pytest.mark.skipif(
-    not ROBOTS_DIR.is_dir(), reason=f"shared robot models not found at {ROBOTS_DIR}"
-)
+
+def shared_file(file: str) -> Path:
+    """``../shared/robots/<file>``; skips (only ``-m shared`` tests call this) when it is absent."""
+    path = ROBOTS_DIR / file
+    if not path.is_file():
+        pytest.skip(f"third-party robot model not found at {path}")
+    return path
+
+
+def _shared(values) -> list:
+    return [pytest.param(v, marks=pytest.mark.shared, id=f"shared-{v}") for v in values]
+
+
+URDF_CASES = [*NAMES, *_shared(SHARED_URDFS)]
+"""Own robots by name, the third-party URDFs (marked shared) by file name."""
+OPW_CASES = [*NAMES, *_shared(SHARED_OPW_FILES)]
+"""Own OPW figures by name, the third-party OPW parameter files (marked shared) by file name."""
+
+
+def load_urdf_case(case: str) -> Robot:
+    """The robot of a :data:`URDF_CASES` entry."""
+    return Robot.from_urdf(shared_file(case) if case.endswith(".urdf") else urdf_path(case))
+
+
+def opw_case_params(case: str) -> tuple[OpwParameters, str]:
+    """OPW parameters and robot name of an :data:`OPW_CASES` entry."""
+    if case.endswith(".yaml"):
+        return opw_params_from_yaml(shared_file(case)), case.removesuffix("_opw.yaml")
+    return opw_parameters(case), case
+
 
 _LENGTHS = ("a1", "a2", "b", "c1", "c2", "c3", "c4")
 
@@ -67,19 +101,15 @@ def opw_reference_fk(p: OpwParameters, q: np.ndarray) -> tuple[np.ndarray, np.nd
     return c, T
 
 
-@pytest.fixture(scope="module", params=URDFS)
+@pytest.fixture(scope="module", params=URDF_CASES)
 def urdf_robot(request) -> Robot:
-    if not ROBOTS_DIR.is_dir():
-        pytest.skip(f"shared robot models not found at {ROBOTS_DIR}")
-    return Robot.from_urdf(ROBOTS_DIR / request.param)
+    return load_urdf_case(request.param)
 
 
-@pytest.fixture(scope="module", params=OPW_FILES)
+@pytest.fixture(scope="module", params=OPW_CASES)
 def opw_case(request) -> tuple[OpwParameters, Robot]:
-    if not ROBOTS_DIR.is_dir():
-        pytest.skip(f"shared robot models not found at {ROBOTS_DIR}")
-    params = opw_params_from_yaml(ROBOTS_DIR / request.param)
-    return params, Robot.from_opw(params, name=request.param.removesuffix("_opw.yaml"))
+    params, name = opw_case_params(request.param)
+    return params, Robot.from_opw(params, name=name)
 
 
 def _pose_residual(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
@@ -88,12 +118,24 @@ def _pose_residual(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
 
 
 # ------------------------------------------------------------------ models load
-@needs_robots
 def test_kr16_tool0_at_zero():
-    robot = Robot.from_urdf(ROBOTS_DIR / "kuka_kr16_2.urdf")
+    robot = Robot.from_urdf(urdf_path("kuka_kr16_2"))
     np.testing.assert_allclose(robot.fk(np.zeros(6))[:3, 3], [1.768, 0.0, 0.640], atol=1e-12)
     assert robot.name == "kuka_kr16_2"
     assert robot.tip_frame == "tool0"
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize(("own", "file"), [("kuka_kr16_2", "kuka_kr16_2.urdf"),
+                                           ("abb_irb2400", "abb_irb2400.urdf")])
+def test_own_models_equal_the_ros_industrial_urdfs(own, file):
+    """The project's models from published figures against the makers' ROS-Industrial URDFs."""
+    ours, theirs = Robot.from_urdf(urdf_path(own)), Robot.from_urdf(shared_file(file))
+    # the limits agree to the 1 mrad the IRB 2400 file rounds them to (3.49 for 200 deg)
+    np.testing.assert_allclose(ours.lower, theirs.lower, rtol=0.0, atol=1e-3)
+    np.testing.assert_allclose(ours.upper, theirs.upper, rtol=0.0, atol=1e-3)
+    Q = ours.random_q(np.random.default_rng(9), 300)
+    np.testing.assert_allclose(ours.fk_batch(Q), theirs.fk_batch(Q), rtol=0.0, atol=1e-9)
 
 
 def test_urdfs_load(urdf_robot):
@@ -114,12 +156,11 @@ def test_opw_matches_paper_equations(opw_case):
         np.testing.assert_allclose(robot.fk(q), T_ref, atol=1e-12)
 
 
-@needs_robots
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.floats(-np.pi, np.pi), min_size=6, max_size=6))
 def test_opw_wrist_centre_property(q):
     """The wrist centre, c4 behind the flange along its z axis, is the paper's C."""
-    params = opw_params_from_yaml(ROBOTS_DIR / "kuka_kr6r900_2_opw.yaml")
+    params = opw_parameters("kuka_kr6_r700_sixx")
     robot = Robot.from_opw(params)
     q = np.array(q)
     c_ref, _ = opw_reference_fk(params, q)
@@ -208,11 +249,10 @@ def test_manipulability_vanishes_at_wrist_singularity(opw_case):
 
 
 # ------------------------------------------------------------------ perturbed
-@needs_robots
 @pytest.mark.parametrize("accuracy", [1e-3, 2e-4])
 @pytest.mark.parametrize("tcp_offset", [None, 0.3])
 def test_perturbed_rms_error(accuracy, tcp_offset):
-    nominal = Robot.from_urdf(ROBOTS_DIR / "kuka_kr16_2.urdf")
+    nominal = Robot.from_urdf(urdf_path("kuka_kr16_2"))
     T_flange_tcp = None if tcp_offset is None else pin.SE3(
         np.eye(3), np.array([0.05, 0.0, tcp_offset])).homogeneous
     true = nominal.perturbed(np.random.default_rng(5), accuracy, T_flange_tcp=T_flange_tcp)
@@ -250,10 +290,9 @@ def test_broken_urdf_names_path(tmp_path):
         Robot.from_urdf(path)
 
 
-@needs_robots
 def test_unknown_tip_frame_lists_frames():
     with pytest.raises(KinematicsError, match=r"unknown tip frame 'flange0'.*tool0"):
-        Robot.from_urdf(ROBOTS_DIR / "kuka_kr16_2.urdf", tip_frame="flange0")
+        Robot.from_urdf(urdf_path("kuka_kr16_2"), tip_frame="flange0")
 
 
 def test_unsupported_joint_type_named():
