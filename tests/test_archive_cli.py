@@ -16,11 +16,8 @@ from pathcorr.cli import main
 
 
 @pytest.fixture(scope="module")
-def job():
-    from pathcorr.cell.loader import load_cell
-    from pathcorr.simulation.job import run_job
-
-    return run_job(load_cell(), seed=1)
+def job(default_job):
+    return default_job
 
 
 @pytest.fixture

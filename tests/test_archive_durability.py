@@ -57,11 +57,8 @@ for i in range(10):
 
 
 @pytest.fixture(scope="module")
-def record() -> RunRecord:
-    from pathcorr.cell.loader import load_cell
-    from pathcorr.simulation.job import run_job
-
-    job = run_job(load_cell(), seed=1)
+def record(default_job) -> RunRecord:
+    job = default_job
     return RunRecord.from_raw("template", "2026-05-01T10:00:00Z", "body", job.cell, job.raw, job.corrections)
 
 

@@ -1,4 +1,4 @@
-"""Typed records on the archive, with data from the real simulator (one job, seed 1).
+"""Typed records on the archive, with data from the real simulator (the default job).
 
 Truths: the records written (bit-identical round trip), the correction law itself (the
 archived training and run reproduce the archived eq. 8 exactly: every correction maps to
@@ -43,11 +43,8 @@ TIME = "2026-05-01T10:00:00Z"
 
 
 @pytest.fixture(scope="module")
-def job():
-    from pathcorr.cell.loader import load_cell
-    from pathcorr.simulation.job import run_job
-
-    return run_job(load_cell(), seed=1)
+def job(default_job):
+    return default_job
 
 
 @pytest.fixture
@@ -251,7 +248,7 @@ def test_archive_job_links_run_training_and_cell(job, archive):
     cell_id, training_id = archive_job(archive, job, text, TIME, "sim-1", "sim-seed1")
     run = read_run(archive, "sim-1", profiles=False)
     assert (run.cell_id, run.training_id) == (cell_id, training_id)
-    assert run.settings == {"source": "simulator", "seed": 1, "motion": "flyby"}
+    assert run.settings == {"source": "simulator", "seed": job.seed, "motion": "flyby"}
     assert read_training(archive, training_id).cell_id == cell_id
     assert read_cell(archive, cell_id).text == text
 

@@ -22,15 +22,10 @@ def cell():
     return load_cell()
 
 
-@pytest.fixture(scope="module")
-def default_run(cell):
-    return run_job(cell)
-
-
-def test_eq8_beats_eq7_and_both_beat_no_correction(default_run):
-    s = default_run.scores()
+def test_eq8_beats_eq7_and_both_beat_no_correction(default_job):
+    s = default_job.scores()
     assert s["eq8"].rms_translation < s["eq7"].rms_translation < s["none"].rms_translation
-    assert s["eq8"].points == len(default_run.cell.measurement.points)
+    assert s["eq8"].points == len(default_job.cell.measurement.points)
 
 
 @pytest.mark.parametrize("seed", [1, 2])
@@ -72,9 +67,9 @@ def test_zero_noise_hidden_flank_error_is_bounded_by_half_a_sample(cell):
     assert np.abs(err[:, :3]).max() <= spacing + 2e-6
 
 
-def test_untrained_dof_displacement_never_leaks(default_run):
-    c = default_run.corrections
-    for i, p in enumerate(default_run.cell.measurement.points):
+def test_untrained_dof_displacement_never_leaks(default_job):
+    c = default_job.corrections
+    for i, p in enumerate(default_job.cell.measurement.points):
         untrained = [k for k, d in enumerate(("x", "y", "z", "rx", "ry", "rz")) if d not in p.dofs]
         assert np.all(c.eq8[i, untrained] == 0.0) and np.all(c.eq7[i, untrained] == 0.0)
 

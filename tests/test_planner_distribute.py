@@ -26,7 +26,6 @@ from pathcorr.geometry import (
     pose_from_abb,
     pose_from_kuka,
 )
-from pathcorr.simulation.job import run_job
 from planner.distribute import distribute, plan_cell
 from planner.table import APPLIED, STATUSES
 
@@ -134,9 +133,8 @@ def plan(default_cell):
     return plan_cell(default_cell)
 
 
-def test_real_estimate_gives_every_robot_a_table(default_cell, plan):
-    job = run_job(default_cell)
-    tables = distribute(plan, job.run.estimate)
+def test_real_estimate_gives_every_robot_a_table(default_cell, plan, default_job):
+    tables = distribute(plan, default_job.run.estimate)
     assert set(tables) == {p.name for p in default_cell.applications}
     for prog in default_cell.applications:
         robot = default_cell.robot(prog.robot)

@@ -51,10 +51,8 @@ TIME = "2026-05-01T10:00:00Z"
 
 
 @pytest.fixture(scope="module")
-def job(default_cell):
-    from pathcorr.simulation.job import run_job
-
-    return run_job(default_cell, seed=1)
+def job(default_job):
+    return default_job
 
 
 @pytest.fixture(scope="module")
