@@ -2,7 +2,9 @@
 
 Truth: the spec's robot-side algorithm. A real session serves the requests behind a TCP
 peer that damages frames on a script (drops, bit flips, stale replies, a BUSY), and the
-test counts what the client sent.
+test checks what the client did, in order: the frames it sent, the reply timeouts it ran
+out, the waits it asked for. No wall-clock figure is asserted (timings:
+``benchmarks/interface.py``).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import time
 
 import pytest
 
+import pathcorr.interface.client as client_module
 from pathcorr.correction.station import Station
 from pathcorr.interface import messages as m
 from pathcorr.interface.client import Client, NoReply, RequestFailed, TcpLink
@@ -82,28 +85,84 @@ class DamagingPeer:
                 previous = reply
 
 
+class RecordingLink:
+    """A real :class:`TcpLink` that logs, in order, what the client does with it.
+
+    ``events``: ``"sent"`` per frame written, ``"received"`` per read that returned bytes,
+    ``"timeout"`` per read that returned none (the client's reply timeout ran out), and
+    ``("wait", s)`` per pause the client asked for (recorded by :func:`record_waits`).
+    """
+
+    def __init__(self, port: int) -> None:
+        self.link = TcpLink("127.0.0.1", port)
+        self.events: list = []
+
+    def write(self, data: bytes) -> None:
+        self.events.append("sent")
+        self.link.write(data)
+
+    def read(self, timeout: float) -> bytes:
+        data = self.link.read(timeout)
+        self.events.append("received" if data else "timeout")
+        return data
+
+    def close(self) -> None:
+        self.link.close()
+
+    def story(self) -> list:
+        """``events`` with repeats of ``"received"`` / ``"timeout"`` merged (a reply may come
+        in pieces; a socket timeout may end a moment early and be waited out again)."""
+        out: list = []
+        for event in self.events:
+            if not (out and event == out[-1] and event in ("received", "timeout")):
+                out.append(event)
+        return out
+
+
+@pytest.fixture
+def record_waits(monkeypatch):
+    """Log every pause the client asks for into the link's events (and still take it)."""
+    links: list[RecordingLink] = []
+    real_sleep = time.sleep
+
+    def sleep(seconds: float) -> None:
+        for link in links:
+            link.events.append(("wait", seconds))
+        real_sleep(seconds)
+
+    monkeypatch.setattr(client_module.time, "sleep", sleep)
+    return links
+
+
 @pytest.fixture(scope="module")
 def hub(default_cell):
     return Hub(Station(default_cell, SimulatedSensor(default_cell, 3)))
 
 
+REPLY_TIMEOUT = 0.3
+"""The client's reply timeout here (s): long enough that a loaded machine answers in time."""
+
+
 def client_for(peer: DamagingPeer, **kw) -> Client:
-    kw = {"reply_timeout": 0.15, "busy_retry": 0.05, **kw}
-    return Client(TcpLink("127.0.0.1", peer.port), **kw)
+    kw = {"reply_timeout": REPLY_TIMEOUT, "busy_retry": 0.05, **kw}
+    return Client(RecordingLink(peer.port), **kw)
 
 
 def test_lost_and_damaged_frames_are_sent_again_with_the_same_sequence_number(hub):
     peer = DamagingPeer(hub, ["drop-request", "drop-reply", "corrupt-request", "ok", "corrupt-reply", "ok"])
     with client_for(peer) as c:
-        start = time.monotonic()
         assert c.hello("weld1").TYPE == m.MsgType.HELLO_REPLY
-        elapsed = time.monotonic() - start
         assert c.attempts == 4 and len(set(peer.received)) == 1  # the identical frame each time
-        # two timeouts of 0.15 s; the BAD_CRC answer to the corrupted request is resent at once
-        assert 0.3 <= elapsed < 0.45 + 0.5
+        # two reply timeouts (request lost, reply lost), then the BAD_CRC answer to the
+        # corrupted request is sent again at once, without waiting out a timeout
+        assert c.link.story() == ["sent", "timeout", "sent", "timeout",
+                                  "sent", "received", "sent", "received"]
         # the retransmission after the lost reply was answered from the repeat cache
         assert peer.session.requests == 2 and peer.session.state == m.SessionState.READY
+        c.link.events.clear()
         assert c.status().state == m.SessionState.READY and c.attempts == 6
+        # a reply damaged on the way is discarded: the client waits out its timeout, sends again
+        assert c.link.story() == ["sent", "received", "timeout", "sent", "received"]
 
 
 def test_a_stale_reply_is_discarded(hub):
@@ -114,13 +173,16 @@ def test_a_stale_reply_is_discarded(hub):
     assert status.TYPE == m.MsgType.STATUS and c.attempts == 2
 
 
-def test_busy_is_asked_again_with_a_new_sequence_number(hub):
+def test_busy_is_asked_again_with_a_new_sequence_number(hub, record_waits):
     peer = DamagingPeer(hub, ["ok", "busy", "busy", "ok"])
     with client_for(peer) as c:
+        record_waits.append(c.link)
         c.hello("weld1")
-        start = time.monotonic()
+        c.link.events.clear()
         assert c.status().state == m.SessionState.READY
-        assert time.monotonic() - start >= 2 * 0.05
+        # after each BUSY the client waits busy_retry, then asks again (no reply timeout)
+        assert c.link.story() == ["sent", "received", ("wait", 0.05), "sent", "received", ("wait", 0.05),
+                                  "sent", "received"]
     seqs = [decode(f).seq for f in peer.received]
     assert seqs == [1, 2, 3, 4]
 
@@ -129,19 +191,28 @@ def test_silence_faults_after_the_retransmissions_and_errors_raise(hub):
     peer = DamagingPeer(hub, ["ok"] + ["drop-request"] * 4)
     with client_for(peer) as c:
         c.hello("weld1")
+        c.link.events.clear()
         with pytest.raises(NoReply, match="4 attempts"):
             c.status()
         assert c.attempts == 5
+        assert c.link.story() == ["sent", "timeout"] * 4
         with pytest.raises(RequestFailed) as info:
             c.train_end()
         assert info.value.code == ErrorCode.OUT_OF_ORDER
         assert info.value.reply.request_type == m.MsgType.TRAIN_END
 
 
-def test_busy_gives_up_after_its_time(hub):
+def test_busy_gives_up_after_its_time(hub, record_waits):
     peer = DamagingPeer(hub, ["ok"] + ["busy"] * 100)
     with client_for(peer, busy_give_up=0.3) as c:
+        record_waits.append(c.link)
         c.hello("weld1")
+        c.link.events.clear()
         with pytest.raises(RequestFailed) as info:
             c.status()
-    assert info.value.code == ErrorCode.BUSY and 4 <= c.attempts <= 8
+    assert info.value.code == ErrorCode.BUSY
+    waits = [e[1] for e in c.link.events if isinstance(e, tuple)]
+    asks = c.link.events.count("sent")
+    # a wait between two asks and none after the last; it never waits past its give-up time
+    assert asks >= 2 and waits == [0.05] * (asks - 1) and sum(waits) < 0.3
+    assert "timeout" not in c.link.events and len(set(peer.received[1:])) == asks  # new numbers

@@ -1,8 +1,10 @@
 """The server over real transports: loopback TCP and a serial pseudo-terminal pair (pyserial).
 
 Truths: what the session layer answers in-process (test_interface_session) must arrive the
-same over a socket and a serial line; timeouts are measured on the wall clock; the
-allow-list's rejected peer sees the connection closed without a byte.
+same over a socket and a serial line; the idle and inter-byte timers are seen firing in the
+server's log, in order with what the peer sees (no wall-clock figure is asserted: a deadline
+only guards against a hang; timings: ``benchmarks/interface.py``); the allow-list's
+rejected peer sees the connection closed without a byte.
 """
 
 from __future__ import annotations
@@ -174,25 +176,50 @@ def test_a_peer_outside_the_allow_list_is_closed_without_a_reply(station, defaul
         allow_list(("robot-hall-3",))
 
 
-def test_idle_connections_time_out_and_keep_alive_keeps_them(server):
-    sock = socket.create_connection(("127.0.0.1", server.port), timeout=5)
-    start = time.monotonic()
-    assert sock.recv(100) == b""  # half-open or silent peer: closed after idle_timeout
-    assert 0.9 <= time.monotonic() - start < 3.0
+def _peer(sock: socket.socket) -> str:
+    """How the server names the other end of ``sock`` in its log: ``host:port``."""
+    host, port = sock.getsockname()[:2]
+    return f"{host}:{port}"
+
+
+def _server_log(caplog, peer: str) -> list[str]:
+    """The server's log messages about ``peer`` (``host:port``), in order, without the prefix."""
+    return [r.getMessage().removeprefix(f"{peer}: ") for r in caplog.records
+            if r.name == "pathcorr.interface.server" and r.getMessage().startswith(f"{peer}: ")]
+
+
+def test_idle_connections_time_out_and_keep_alive_keeps_them(server, caplog):
+    caplog.set_level("INFO", logger="pathcorr.interface.server")
+    sock = socket.create_connection(("127.0.0.1", server.port), timeout=5)  # 5 s: a hang guard
+    silent = _peer(sock)
+    try:
+        assert sock.recv(100) == b""  # half-open or silent peer: closed by the server
+    except TimeoutError:
+        pytest.fail("a silent connection was still open after 5 s (idle_timeout 1 s)")
+    sock.close()
     with server.client() as c:
+        alive = _peer(c.link.sock)
         c.hello("weld1")
         for _ in range(8):
             time.sleep(0.25)
             assert c.status().state == m.SessionState.READY  # 2 s alive on keep-alives
+    # the server logs the idle timeout before it closes (its "disconnected" may come later)
+    assert _server_log(caplog, silent)[:2] == ["connected", "no request for 1.0 s: idle timeout"]
+    assert _server_log(caplog, alive)[0] == "connected"
+    assert not [e for e in _server_log(caplog, alive) if "idle" in e]  # kept alive
 
 
-def test_a_frame_cut_short_is_answered_after_the_inter_byte_timeout(server):
+def test_a_frame_cut_short_is_answered_after_the_inter_byte_timeout(server, caplog):
+    caplog.set_level("INFO", logger="pathcorr.interface.server")
     sock = socket.create_connection(("127.0.0.1", server.port), timeout=5)
+    peer = _peer(sock)
     frame = encode(m.Hello("weld1"), 42)
     sock.sendall(frame[:11])
-    start = time.monotonic()
-    (err,) = recv_frames(sock, 1)
-    assert 0.45 <= time.monotonic() - start < 1.5
+    answer = recv_frames(sock, 1)  # waits at most 5 s: a hang guard
+    assert len(answer) == 1, "no answer within 5 s to a frame cut short (inter-byte timeout 0.5 s)"
+    (err,) = answer
+    # the answer came from the inter-byte timer, which dropped the 11 bytes
+    assert _server_log(caplog, peer) == ["connected", "11 byte(s) of a frame, then silence: dropped"]
     assert err.seq == 42 and err.message.code == E.BAD_LENGTH
     sock.sendall(frame)
     (reply,) = recv_frames(sock, 1)
