@@ -22,7 +22,7 @@ from pathcorr.archive import list_runs, open_archive, read_run, read_training
 from pathcorr.archive.results import OUTCOME_ARRAYS, PIPELINE, read_tables
 from pathcorr.cli import RUNS_FAILED, main
 from pathcorr.errors import ArchiveError
-from pathcorr.recompute.batch import _holds, recompute
+from pathcorr.recompute.batch import batch_holds, recompute
 from pathcorr.recompute.core import RecomputeSettings, hold, result_name
 from pathcorr.simulation.job_archive import archive_job
 from planner.distribute import distribute, plan_cell
@@ -32,10 +32,11 @@ CAUCHY = RecomputeSettings(EstimationSettings(robust="cauchy", outlier_threshold
 
 
 @pytest.fixture(scope="module")
-def jobs(default_cell):
+def jobs(default_cell, default_job):
+    """Three set-ups of the default cell: the default job and two other seeds."""
     from pathcorr.simulation.job import run_job
 
-    return [run_job(default_cell, seed=s) for s in (1, 2, 3)]
+    return [default_job, *(run_job(default_cell, seed=s) for s in (2, 3))]
 
 
 @pytest.fixture(scope="module")
@@ -192,10 +193,11 @@ def test_held_rows_follow_the_recorded_previous_runs(jobs, base):
         *(getattr(est.joint, b) * scale for b in ("T", "dd", "dT", "d_next"))))
     bad = distribute(plan, doubtful)["inspect"]
     finals: dict = {}
-    first = _holds(open_archive(base), [("a", "", None, {"inspect": good}), ("b", "", "a", {"inspect": bad}),
-                                        ("x", "failed", None, {})], finals)
-    second = _holds(open_archive(base), [("c", "", "b", {"inspect": bad}), ("d", "", "r1", {"inspect": bad}),
-                                         ("e", "", "gone", {"inspect": bad})], finals)
+    store = open_archive(base)
+    first = batch_holds(store, [("a", "", None, {"inspect": good}), ("b", "", "a", {"inspect": bad}),
+                                ("x", "failed", None, {})], finals)
+    second = batch_holds(store, [("c", "", "b", {"inspect": bad}), ("d", "", "r1", {"inspect": bad}),
+                                 ("e", "", "gone", {"inspect": bad})], finals)
     assert first["a"] == (None, {"inspect": good}, "") and "x" not in first
     b, c = first["b"][1]["inspect"], second["c"][1]["inspect"]
     assert all(r.held for r in b.rows) and [r.correction.tolist() for r in b.rows] == [

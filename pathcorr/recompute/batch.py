@@ -8,7 +8,7 @@ per batch, not per run), at most a few batches per worker at a time:
 1. :func:`pathcorr.recompute.worker.compute_batch` reads and recomputes the batch on a
    worker; the result stays there and the client fetches only the tables of ``last_good``
    programs (:func:`pathcorr.recompute.worker.view_batch`);
-2. the client holds rows by the ``last_good`` rule in time order (:func:`_holds`), then
+2. the client holds rows by the ``last_good`` rule in time order (:func:`batch_holds`), then
    :func:`pathcorr.recompute.worker.write_batch` on the worker that holds the batch
    compares and writes.
 
@@ -111,7 +111,7 @@ def _prepare_out(archive: ArchiveStore, out: str, order: list[str],
     return ids
 
 
-def _holds(archive: ArchiveStore, views: Iterable[tuple], finals: dict[str, dict[str, CorrectionTable]],
+def batch_holds(archive: ArchiveStore, views: Iterable[tuple], finals: dict[str, dict[str, CorrectionTable]],
            ) -> dict[str, tuple[str | None, dict[str, CorrectionTable], str]]:
     """The ``last_good`` rows of a batch's runs, in time order; ``finals`` (run id -> final
     held tables) grows by the batch. A previous run not recomputed lends its archived tables."""
@@ -184,7 +184,7 @@ def recompute(archive_url: str, client: Any, *, training_id: str | None = None,
             views[i] = fut.result()
             while count["written"] in views:
                 k = count["written"]
-                holds = _holds(archive, views.pop(k), finals)
+                holds = batch_holds(archive, views.pop(k), finals)
                 written = client.submit(write_batch, job, computed.pop(k), holds, pure=False)
                 kinds[written.key] = ("write", k)
                 queue.add(written)
