@@ -7,8 +7,11 @@ then measures round trips per second and p50/p99 latency for 1 and 4 concurrent 
 CORRECTIONS_REQUEST of one point. The floor, in the same run: a bare asyncio server in its
 own process that answers every frame with the same reply bytes (same packet sizes, no
 decoding, no session). Also the blocking reference client, one robot.
-Each row is the best of ``--repeats`` measurements (the machine is shared).
-Run: ``python benchmarks/interface.py [--seconds S] [--repeats K]``; target for one robot:
+Each row is the best of ``--repeats`` measurements (the machine is shared). Then the timers
+the tests check only by their behaviour, as measured on the wall clock: the server's
+inter-byte timeout (a frame cut short is answered BAD_LENGTH) and the reference client's
+reply timeout (a silent peer: NoReply after its retransmissions).
+Run: ``python -m benchmarks.interface [--seconds S] [--repeats K]``; target for one robot:
 >= 5,000 round trips/s and p99 <= 2 ms.
 """
 
@@ -27,8 +30,8 @@ import numpy as np
 
 from pathcorr.cell.loader import load_cell
 from pathcorr.interface import messages as m
-from pathcorr.interface.client import Client, RequestFailed, TcpLink
-from pathcorr.interface.codec import encode
+from pathcorr.interface.client import Client, NoReply, RequestFailed, TcpLink
+from pathcorr.interface.codec import INTER_BYTE_TIMEOUT_S, encode
 from pathcorr.simulation.robot_sim import measurement_robot
 from pathcorr.texttables import table
 
@@ -122,6 +125,43 @@ def _reference_client(port: int, seconds: float) -> list[int]:
     return out
 
 
+def _inter_byte(port: int) -> float:
+    """Seconds from the last byte of a frame cut short to the server's answer."""
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as sock:
+        sock.sendall(encode(m.Hello("bench"), 7)[:11])
+        t0 = time.perf_counter()
+        if not sock.recv(100):
+            raise RuntimeError("the server closed instead of answering a frame cut short")
+        return time.perf_counter() - t0
+
+
+def _client_gives_up(reply_timeout: float, retransmissions: int) -> float:
+    """Seconds until the reference client raises NoReply against a peer that never answers."""
+    with socket.create_server(("127.0.0.1", 0)) as silent:
+        with Client(TcpLink("127.0.0.1", silent.getsockname()[1]), reply_timeout=reply_timeout,
+                    retransmissions=retransmissions) as c:
+            t0 = time.perf_counter()
+            try:
+                c.status()
+            except NoReply:
+                return time.perf_counter() - t0
+    raise RuntimeError("a silent peer answered")
+
+
+def _timers(port: int, repeats: int) -> list[list[object]]:
+    """Configured against measured (median of ``repeats``) for the interface's timers."""
+    rows = []
+    for what, configured, measure in (
+        ("server inter-byte timeout: frame cut short -> BAD_LENGTH", INTER_BYTE_TIMEOUT_S,
+         lambda: _inter_byte(port)),
+        ("client: 1 + 2 retransmissions x 0.1 s reply timeout -> NoReply", 0.3,
+         lambda: _client_gives_up(0.1, 2)),
+    ):
+        measured = float(np.median([measure() for _ in range(repeats)]))
+        rows.append([what, configured, measured, measured / configured])
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=1.0, help="measuring time per repeat (s)")
@@ -154,7 +194,7 @@ def main(argv: list[str] | None = None) -> None:
         rows, ratios, target = [], [], []
         for name, msg in workloads.items():
             frames = [encode(msg, seq) for seq in range(1, 4097)]
-            echo, echo_port = _spawn([__file__, "--echo", replies[name].hex()])
+            echo, echo_port = _spawn(["-m", "benchmarks.interface", "--echo", replies[name].hex()])
             echoes.append(echo)
             for robots in (1, 4):
                 a = _best(port, hello, frames, robots, args.seconds, f"pathcorr {name}, {robots} robot(s)",
@@ -169,6 +209,7 @@ def main(argv: list[str] | None = None) -> None:
                                   f"p99 {a[3] / 1e3:.2f} ms (<= 2 ms: {'yes' if a[3] <= 2000 else 'NO'})")
         rows.append(_row("reference client (blocking), STATUS_REQUEST, 1 robot",
                          _reference_client(port, args.seconds), args.seconds))
+        timers = _timers(port, args.repeats)
     finally:
         for proc in (server, *echoes):
             proc.terminate()
@@ -179,6 +220,8 @@ def main(argv: list[str] | None = None) -> None:
     print(table(["what", "round trips/s", "p50 [us]", "p99 [us]"], rows))
     print("ratio pathcorr / floor: " + "; ".join(ratios))
     print("target, one robot: " + "; ".join(target))
+    print(f"timers (median of {args.repeats}):")
+    print(table(["timer", "configured [s]", "measured [s]", "measured / configured"], timers))
 
 
 if __name__ == "__main__":
