@@ -1,21 +1,33 @@
-"""Shared fixtures: the robot models in ../shared/robots and the embedded default cell."""
+"""Shared fixtures: the embedded default cell and its default job, each built once per session.
+
+The robot models the tests use ship in ``tests/data/`` (``tests/robot_models.py``); the
+third-party models beside the checkout are used only by tests marked ``shared``.
+"""
 
 from __future__ import annotations
 
-from pathlib import Path
+import dataclasses
 
+import numpy as np
 import pytest
 
-ROBOTS_DIR = Path(__file__).resolve().parents[2] / "shared" / "robots"
-"""Real industrial URDFs and OPW parameter files, shared outside the repository."""
 
-
-@pytest.fixture(scope="session")
-def robots_dir() -> Path:
-    """The shared robot models directory; skips the test when it is absent."""
-    if not ROBOTS_DIR.is_dir():
-        pytest.skip(f"shared robot models not found at {ROBOTS_DIR}")
-    return ROBOTS_DIR
+def _freeze(value, seen: set[int]) -> None:
+    """Make every numpy array reachable from ``value`` (dataclasses, tuples, lists, dicts) read-only."""
+    if id(value) in seen:
+        return
+    seen.add(id(value))
+    if isinstance(value, np.ndarray):
+        value.flags.writeable = False
+    elif dataclasses.is_dataclass(value) and not isinstance(value, type):
+        for field in dataclasses.fields(value):
+            _freeze(getattr(value, field.name), seen)
+    elif isinstance(value, tuple | list):
+        for item in value:
+            _freeze(item, seen)
+    elif isinstance(value, dict):
+        for item in value.values():
+            _freeze(item, seen)
 
 
 @pytest.fixture(scope="session")
@@ -28,3 +40,18 @@ def default_cell():
     from pathcorr.cell.loader import load_cell
 
     return load_cell()
+
+
+@pytest.fixture(scope="session")
+def default_job(default_cell):
+    """``run_job(default_cell)`` with the cell's own seed, fly-by (what ``pathcorr run`` does), once.
+
+    A :class:`pathcorr.simulation.job.JobResult` shared by every test that asks for it; its
+    arrays are made read-only, so that a test (or the code under test) writing into them fails
+    there instead of changing what the other tests see.
+    """
+    from pathcorr.simulation.job import run_job
+
+    job = run_job(default_cell)
+    _freeze(job, set())
+    return job
