@@ -1,10 +1,10 @@
 """Robot configurations: analytic OPW IK, configuration flags, IK in a configuration, vendor codes."""
 
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
+from robot_models import urdf_path
 
 from pathcorr.cell.loader import load_cell
 from pathcorr.cell.model import build_robot
@@ -21,7 +21,8 @@ from pathcorr.kinematics.opw import OpwParameters
 from pathcorr.kinematics.opw_ik import opw_ik
 from pathcorr.kinematics.robot import Robot
 
-IRB2400_URDF = Path("/work/shared/robots/abb_irb2400.urdf")
+IRB2400_URDF = urdf_path("abb_irb2400")
+"""The project's own IRB 2400 URDF (tests/data, from published OPW figures)."""
 
 
 def _kr16() -> Robot:
@@ -116,7 +117,6 @@ def test_vendor_codes_round_trip_and_match_the_usual_home_poses():
         Configuration("front", "sideways", "noflip")
 
 
-@pytest.mark.skipif(not IRB2400_URDF.is_file(), reason="shared robot models not present")
 def test_urdf_robot_ik_in_configuration_checks_the_branch_it_reached():
     robot = Robot.from_urdf(IRB2400_URDF)
     q = np.radians([10.0, 20.0, 10.0, 30.0, 45.0, 20.0])
