@@ -143,7 +143,8 @@ def test_changed_points_compare_only_what_both_sides_reported():
     flip = Configuration("front", "up", "flip")
     turned = replace(a, turns=(0, 0, 0, 1, 0, 0))
     got = changed_points([a, a, a, None, a, a], [a, flip, None, flip, turned, a.branch()])
-    assert got.tolist() == [False, True, False, False, True, False]
+    # a full turn of joint 4 is the same arm geometry (the same kinematic errors): not a change
+    assert got.tolist() == [False, True, False, False, False, False]
 
 
 def test_mark_failed_keeps_the_other_points():

@@ -24,14 +24,17 @@ CONFIG_CHANGED = "config-changed"
 
 def changed_points(trained: Sequence[Configuration | None],
                    run: Sequence[Configuration | None]) -> np.ndarray:
-    """Which points (N,) bool were run in another configuration than they were trained in.
+    """Which points (N,) bool were run in another branch (shoulder, elbow, wrist) than they
+    were trained in.
 
     A point whose training or run configuration is unknown (None: not reported) cannot be
-    compared and is not flagged.
+    compared and is not flagged. Turns are not compared: a joint a full turn away puts every
+    link where it was, so the arm meets the point with the same kinematic errors and eq. 8
+    still cancels them (flagging it would throw a good measurement away).
     """
     if len(trained) != len(run):
         raise ValueError(f"{len(trained)} trained configurations for {len(run)} run configurations")
-    return np.array([t is not None and r is not None and not t.matches(r)
+    return np.array([t is not None and r is not None and t.flags != r.flags
                      for t, r in zip(trained, run, strict=True)], dtype=bool)
 
 
