@@ -47,7 +47,11 @@ def _run(args: argparse.Namespace) -> int:
             json.dump(run_json(result), fh, indent=1)
         print(f"\nwrote {args.json}")
     archive = _archive_path(args, result.cell)
-    if archive is not None:
+    untrained = [p.name for p, t in zip(result.cell.measurement.points, result.trainings, strict=True)
+                 if t is None]
+    if archive is not None and untrained:  # the archive keeps trainings of every point only
+        print(f"\nnot archived: points {', '.join(untrained)} are untrained")
+    elif archive is not None:
         print(f"\n{_archive_job(result, archive)}")
     return 0
 

@@ -7,13 +7,14 @@ model, never the truth.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from estimation import Estimate, EstimationProblem, EstimationSettings, PriorGraph, estimate, prepare_prior
 from pathcorr.cell.model import Cell
+from pathcorr.correction.isolation import gate_offsets, mark_failed
 from pathcorr.correction.pointwise import CorrectionModel, apply
 from pathcorr.errors import EstimationError, TrainingError
 from pathcorr.features import extract_batch
@@ -193,6 +194,7 @@ def process_run(
     distribute: Callable[[Estimate], dict] | None = None,
     features: Features | None = None,
     prior_for: Callable[[EstimationProblem], PriorGraph] | None = None,
+    failed: Mapping[int, str] | None = None,
 ) -> RunResult:
     """The whole pipeline on one run: features, eq. 8, joint estimate, per-robot tables.
 
@@ -201,10 +203,18 @@ def process_run(
     planner; none without application programs). Give ``features`` instead of ``profiles``
     to start from already extracted features (batch recomputation). ``prior_for(problem)``
     gives the estimation's program-only graph, prepared once per cell by the caller.
+    ``failed`` maps points that failed before the run's profiles (untrained, not reached) to
+    their reasons; those and the points whose reported pose is absurd
+    (:func:`pathcorr.correction.isolation.gate_offsets`) have no measurement: the estimate
+    fills them, ``corrections.features.reason`` says why.
     """
     if features is None:
         features = extract_features(cell, profiles)
     corrections = correct_features(cell, model, features, T_wobj_tcp_reported)
+    reasons = {**gate_offsets(cell, corrections.robot_offset), **(failed or {})}
+    if reasons:
+        features = mark_failed(features, reasons)
+        corrections = correct_features(cell, model, features, T_wobj_tcp_reported)
     problem = estimation_problem(cell, corrections, cov)
     prior = prior_for(problem) if prior_for is not None else None
     est = estimate(problem, settings or EstimationSettings(), prior=prior)

@@ -75,16 +75,20 @@ def motion_directions(cell: Cell) -> np.ndarray:
 
 
 def correction_covariances(
-    cell: Cell, trainings: tuple[PointTraining, ...], sigma_s: np.ndarray
+    cell: Cell, trainings: tuple[PointTraining | None, ...], sigma_s: np.ndarray
 ) -> np.ndarray:
     """Noise covariance (N, 6, 6) of each point's eq. 8 correction, training frame.
 
-    ``sigma_s`` (N, 3, 3) is the feature noise (:func:`feature_noise`).
+    ``sigma_s`` (N, 3, 3) is the feature noise (:func:`feature_noise`). An untrained point
+    (``None``) is never measured; its entry is the identity (unused).
     """
     rep, timing = noise_figures(cell)
     directions = motion_directions(cell)
     out = []
     for i, (p, t) in enumerate(zip(cell.measurement.points, trainings, strict=True)):
+        if t is None:
+            out.append(np.eye(6))
+            continue
         out.append(measurement_covariance(
             t.J, 2.0 * sigma_s[i], rep, p.speed, timing, directions[i], dof_indices(p.dofs)
         ))

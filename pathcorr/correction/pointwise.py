@@ -75,17 +75,24 @@ class CorrectionModel:
         return self.J.shape[0]
 
     @classmethod
-    def from_trainings(cls, trainings: Sequence[PointTraining]) -> CorrectionModel:
-        """Stack the trainings of a run's points (any mix of DOFs and sensor value counts)."""
-        if len(trainings) == 0:
+    def from_trainings(cls, trainings: Sequence[PointTraining | None]) -> CorrectionModel:
+        """Stack the trainings of a run's points (any mix of DOFs and sensor value counts).
+
+        ``None`` is an untrained point (its training failed): its nominal values are NaN, so
+        its correction is always a NaN row (no measurement).
+        """
+        if not any(t is not None for t in trainings):
             raise EstimationError("a correction model needs at least one trained point")
-        n, m = len(trainings), max(t.S.shape[0] for t in trainings)
+        n, m = len(trainings), max(t.S.shape[0] for t in trainings if t is not None)
         J = np.zeros((n, 6, m))
         P = np.zeros((n, 6, 6))
         s0 = np.zeros((n, m))
         dof_mask = np.zeros((n, 6), dtype=bool)
         value_mask = np.zeros((n, m), dtype=bool)
         for i, t in enumerate(trainings):
+            if t is None:
+                s0[i], value_mask[i] = np.nan, True
+                continue
             axes = dof_indices(t.dofs)
             mi = t.S.shape[0]
             J[i, axes, :mi] = t.J

@@ -16,11 +16,12 @@ import numpy as np
 
 from estimation import EstimationSettings
 from pathcorr.cell.model import Cell
+from pathcorr.correction.isolation import point_failure
 from pathcorr.correction.pipeline import PriorCache, RunResult, process_run
 from pathcorr.correction.point_noise import cell_feature_noise, correction_covariances
 from pathcorr.correction.pointwise import CorrectionModel
 from pathcorr.correction.training import PointTraining, train_from_samples
-from pathcorr.errors import NoRunError, OutOfOrderError, UnknownPointError
+from pathcorr.errors import NoRunError, OutOfOrderError, PathcorrError, TrainingError, UnknownPointError
 from pathcorr.features import extract
 from planner.distribute import CellPlan, distribute, plan_cell
 
@@ -45,6 +46,7 @@ class _Collecting:
     values: list[np.ndarray] = field(default_factory=list)
     reported: dict[int, np.ndarray] = field(default_factory=dict)
     triggers: dict[int, int] = field(default_factory=dict)
+    failed: dict[int, str] = field(default_factory=dict)
 
 
 class Station:
@@ -64,6 +66,8 @@ class Station:
         self.on_run = on_run
         self.settings = settings or EstimationSettings()
         self.trainings: list[PointTraining | None] = [None] * len(cell.measurement.points)
+        self.untrained: dict[int, str] = {}
+        """Points whose training failed, with the reason (they are failed in every run)."""
         self.runs: list[RunResult] = []
         self._training: _Collecting | None = None
         self._run: _Collecting | None = None
@@ -101,16 +105,35 @@ class Station:
         t, self._training = self._training, None
         point = self.cell.measurement.points[t.point]
         sigma = np.sqrt(np.diagonal(self.feature_noise[t.point]))
-        training = train_from_samples(np.array(t.offsets), np.array(t.values), point.dofs,
-                                      value_sigma=sigma)
+        try:
+            training = train_from_samples(np.array(t.offsets), np.array(t.values), point.dofs,
+                                          value_sigma=sigma)
+        except TrainingError as exc:
+            raise TrainingError(self.training_failed(t.point, exc)) from exc
         self.trainings[t.point] = training
+        self.untrained.pop(t.point, None)
         self._models = None
         return training
+
+    def training_failed(self, point: int, error: PathcorrError | str) -> str:
+        """Record that ``point`` could not be trained (``error``: why); returns the reason.
+
+        The point is *untrained*: the other points' trainings and the runs go on, and in
+        every run it is a failed point (no measurement, filled by the estimate). An open
+        training is closed. A later successful training of the point replaces this.
+        """
+        i = self._point(point)
+        self._training = None
+        reason = point_failure(self.cell, i, f"training failed: {error}")
+        self.trainings[i] = None
+        self.untrained[i] = reason
+        self._models = None
+        return reason
 
     def correction_models(self) -> tuple[CorrectionModel, np.ndarray]:
         """The stacked trainings and the per-point noise, built once per training set."""
         if self._models is None:
-            trainings = tuple(t for t in self.trainings if t is not None)
+            trainings = tuple(self.trainings)
             self._models = (CorrectionModel.from_trainings(trainings),
                             correction_covariances(self.cell, trainings, self.feature_noise))
         return self._models
@@ -124,7 +147,8 @@ class Station:
     def run_begin(self, workobject: str) -> int:
         """Start a measurement run of work object ``workobject``; returns the run id."""
         points = self.cell.measurement.points
-        missing = [p.name for p, t in zip(points, self.trainings, strict=True) if t is None]
+        missing = [p.name for i, (p, t) in enumerate(zip(points, self.trainings, strict=True))
+                   if t is None and i not in self.untrained]
         if missing:
             raise OutOfOrderError(f"points not trained yet: {', '.join(missing[:8])}")
         self._run = _Collecting(workobject=workobject)
@@ -137,6 +161,22 @@ class Station:
         i = self._point(point)
         self._run.reported[i] = np.asarray(T_wobj_tcp_reported, dtype=float)
         self._run.triggers[i] = int(trigger)
+        self._run.failed.pop(i, None)
+
+    def point_failed(self, point: int, error: PathcorrError | str) -> str:
+        """The robot could not measure ``point`` in this run (``error``: why); returns the reason.
+
+        The point counts as reported (at its nominal pose) without a measurement; the run goes
+        on and the estimate fills it.
+        """
+        if self._run is None:
+            raise OutOfOrderError("a point failure outside a measurement run")
+        i = self._point(point)
+        reason = point_failure(self.cell, i, f"not measured: {error}")
+        self._run.reported[i] = self.cell.measurement.points[i].T_wobj_tcp.copy()
+        self._run.triggers[i] = 0
+        self._run.failed[i] = reason
+        return reason
 
     def run_end(self) -> RunResult:
         """Finish the run: profiles from the sensor, then the whole correction pipeline."""
@@ -144,10 +184,13 @@ class Station:
             raise OutOfOrderError("RUN_END outside a measurement run")
         run = self._run
         points = self.cell.measurement.points
-        missing = [p.name for i, p in enumerate(points) if i not in run.reported]
+        missing = [p.name for i, p in enumerate(points) if i not in run.reported and i not in self.untrained]
         if missing:  # the run stays open: the robot can still send them
             raise OutOfOrderError(f"run ended without points {', '.join(missing[:8])}")
         self._run = None
+        for i in self.untrained:  # never measured: at the nominal, without a trigger
+            run.reported.setdefault(i, points[i].T_wobj_tcp.copy())
+            run.triggers.setdefault(i, 0)
         triggers = np.array([run.triggers[i] for i in range(len(points))])
         profiles = self.sensor.run_profiles(triggers)
         reported = np.stack([run.reported[i] for i in range(len(points))])
@@ -156,7 +199,8 @@ class Station:
         plan = self.planning()
         result = process_run(self.cell, model, cov, profiles, reported, run_id=len(self.runs) + 1,
                              workobject=run.workobject, settings=self.settings,
-                             distribute=lambda est: distribute(plan, est, last), prior_for=self._prior)
+                             distribute=lambda est: distribute(plan, est, last), prior_for=self._prior,
+                             failed={**run.failed, **self.untrained})
         self.runs.append(result)
         if self.on_run is not None:
             self.on_run(tuple(t for t in self.trainings if t is not None), result)

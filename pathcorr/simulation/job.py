@@ -57,7 +57,8 @@ class JobResult:
     cell: Cell
     seed: int
     mode: str
-    trainings: tuple[PointTraining, ...]
+    trainings: tuple[PointTraining | None, ...]
+    """Per correction point its training, None where it failed (reason in :meth:`failures`)."""
     raw: RawRun
     run: RunResult
     truth: RunTruth
@@ -92,12 +93,20 @@ class JobResult:
         C_train = np.einsum("nji,njk,nkl->nil", R, C, R)
         return np.sum(np.where(self.dof_mask[:, :3], np.diagonal(C_train, axis1=1, axis2=2), 0.0), axis=1)
 
+    def failures(self) -> list[tuple[str, str]]:
+        """(point name, reason) of every correction point without a measurement in the run."""
+        f = self.corrections.features
+        return [(p.name, f.reason[i] or "feature not found")
+                for i, p in enumerate(self.cell.measurement.points) if not f.ok[i]]
+
     def flags(self, i: int) -> list[str]:
-        """Flags of correction point ``i``: no feature, ill-posed, nonlinear, outlier."""
+        """Flags of correction point ``i``: untrained, no feature, ill-posed, nonlinear, outlier."""
+        t = self.trainings[i]
+        if t is None:  # the reason is in the features' reason (:meth:`failures`)
+            return ["untrained"] + (["outlier"] if self.run.estimate.outlier[i] else [])
         out = []
         if not self.corrections.features.ok[i]:
             out.append(f"no feature ({self.corrections.features.reason[i]})")
-        t = self.trainings[i]
         if t.is_ill_posed:
             out.append("ill-posed" + (f" ({','.join(t.unobservable)})" if t.unobservable else ""))
         lin = t.linearity_residual
@@ -135,7 +144,7 @@ def run_job(cell: Cell, seed: int | None = None, mode: str = "flyby") -> JobResu
     result = measure(station, sensor, "simulated")
     plan = sensor.plan
     raw = RawRun(result.profiles, result.T_wobj_tcp_reported, plan.trigger_time, plan.motion_time)
-    trainings = tuple(t for t in station.trainings if t is not None)
+    trainings = tuple(station.trainings)
     truth = run_truth(cell, sensor.truth)
     applied = applied_errors(cell, sensor.truth, truth.applications, result.tables,
                              np.random.default_rng([seed, 2]))

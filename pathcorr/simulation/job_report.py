@@ -72,8 +72,17 @@ def training_lines(result: JobResult) -> list[str]:
     return [
         t.summary(p.name)
         for p, t in zip(result.cell.measurement.points, result.trainings, strict=True)
-        if t.is_ill_posed
+        if t is not None and t.is_ill_posed
     ]
+
+
+def failure_lines(result: JobResult) -> list[str]:
+    """The failed points (no measurement in the run; filled by the estimate) and why."""
+    failed = result.failures()
+    if not failed:
+        return ["failed points: none"]
+    return [f"failed points ({len(failed)}; filled by the estimate from their neighbours):",
+            *(f"  {name}: {reason}" for name, reason in failed)]
 
 
 def _status_counts(table) -> str:
@@ -112,7 +121,7 @@ def run_text(result: JobResult) -> str:
     ill = training_lines(result)
     train = ["training: all points well-posed"] if not ill else ["training: ill-posed points:", *ill]
     return "\n".join([
-        *head, *train, "", point_table(result), "", summary_table(result), "",
+        *head, *train, *failure_lines(result), "", point_table(result), "", summary_table(result), "",
         "application robots (1-sigma: predicted, largest axis, incl. the robot's accuracy; "
         "applied error: 3-D, the robot's own errors included, against the simulator's truth)",
         robot_table(result),
@@ -148,8 +157,8 @@ def run_json(result: JobResult) -> dict:
             "name": p.name, "feature": p.feature, "at_mm": round(p.at * 1e3, 6), "dofs": list(p.dofs),
             "feature_ok": bool(c.features.ok[i]), "feature_reason": c.features.reason[i],
             "flags": result.flags(i),
-            "training": {"rank": t.rank, "condition": float(t.condition),
-                         "unobservable": list(t.unobservable)},
+            "training": None if t is None else {"rank": t.rank, "condition": float(t.condition),
+                                                "unobservable": list(t.unobservable)},
             "robot_offset_mm_deg": _mm_deg(c.robot_offset[i]),
             "eq7_mm_deg": _mm_deg(c.eq7[i]),
             "eq8_mm_deg": _mm_deg(c.eq8[i]),

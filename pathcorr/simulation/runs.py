@@ -21,6 +21,7 @@ import numpy as np
 
 from pathcorr.cell.model import Cell, RobotConfig, build_robot
 from pathcorr.correction.pipeline import RawRun
+from pathcorr.errors import KinematicsError
 from pathcorr.geometry import apply_correction, dof_indices, inverse, rotate_correction
 from pathcorr.kinematics.robot import Robot
 from pathcorr.sensor.laser import simulate_profile, simulate_profiles
@@ -141,7 +142,8 @@ class MeasurementPlan:
     ``q`` (N, nq) joints at the triggers (nominal IK of the path), ``reported`` (N, 4, 4)
     the TCP poses it reports there, ``dq_ds`` (N, nq) the joint rate per metre of path at
     each trigger (to place the capture ``speed * dt`` later), ``trigger_time`` (N,) s and
-    ``motion_time`` s.
+    ``motion_time`` s. ``unreachable`` (N,) says why the controller could not reach a point
+    ("" = reached); such a point has NaN joints, its nominal pose as ``reported`` and no profile.
     """
 
     mode: str
@@ -151,6 +153,7 @@ class MeasurementPlan:
     speed: np.ndarray
     trigger_time: np.ndarray
     motion_time: float
+    unreachable: tuple[str, ...] = ()
 
 
 def plan_measurement(cell: Cell, mode: str = "flyby") -> MeasurementPlan:
@@ -165,20 +168,31 @@ def plan_measurement(cell: Cell, mode: str = "flyby") -> MeasurementPlan:
     config = cell.measurement_robot
     nominal = build_robot(config)
     mover = Mover(config, nominal, nominal, cell.workobject.T_world_wobj, config.home.copy())
-    q, dq = [], []
+    q, dq, unreachable = [], [], []
     for i in range(len(points)):
-        q.append(mover.joints_for(path.pose_near(i, 0.0)).copy())
-        ahead = mover.joints_for(path.pose_near(i, _DS))
-        behind = mover.joints_for(path.pose_near(i, -_DS))
+        start = mover.q
+        try:
+            qi = mover.joints_for(path.pose_near(i, 0.0)).copy()
+            ahead = mover.joints_for(path.pose_near(i, _DS))
+            behind = mover.joints_for(path.pose_near(i, -_DS))
+        except KinematicsError as exc:  # this point only: the controller goes on to the next
+            mover.q = start
+            q.append(np.full_like(start, np.nan))
+            dq.append(np.zeros_like(start))
+            unreachable.append(f"unreachable: {exc}")
+            continue
+        q.append(qi)
         dq.append((ahead - behind) / (2 * _DS))
-        mover.q = q[-1]
+        unreachable.append("")
+        mover.q = qi
     q = np.array(q)
-    reported = np.stack([mover.reported(qi) for qi in q])
+    reported = np.stack([p.T_wobj_tcp.copy() if why else mover.reported(qi)
+                         for p, qi, why in zip(points, q, unreachable, strict=True)])
     if mode == "flyby":
         times, total = path.trigger_times(), path.flyby_time()
-        return MeasurementPlan(mode, q, reported, np.array(dq), speed, times, total)
+        return MeasurementPlan(mode, q, reported, np.array(dq), speed, times, total, tuple(unreachable))
     return MeasurementPlan(mode, q, reported, np.zeros_like(q), speed, path.stop_and_go_times(),
-                           path.stop_and_go_time())
+                           path.stop_and_go_time(), tuple(unreachable))
 
 
 def simulate_measurement_run(
@@ -196,11 +210,14 @@ def simulate_measurement_run(
     dt = cell.sensor.trigger_latency + cell.sensor.trigger_jitter * rng.standard_normal(n)
     q_capture = plan.q + plan.dq_ds * (plan.speed * dt)[:, None]
     noise = cell.simulation.robot_errors
-    true_tcp = np.stack([mover.actual(q, rng if noise else None) for q in q_capture])
     points = cell.measurement.points
+    reached = np.all(np.isfinite(q_capture), axis=1)
+    true_tcp = np.stack([mover.actual(q, rng if noise else None) if ok else p.T_wobj_tcp.copy()
+                         for q, ok, p in zip(q_capture, reached, points, strict=True)])
     T_nom = np.stack([p.T_wobj_feature for p in points])
     dev = np.stack([truth.deviation(p.feature, p.at) for p in points])
     profiles = _profiles(cell, _sensor_feature(cell, truth.T_wobj_feature(T_nom, dev), true_tcp), rng)
+    profiles[~reached] = np.nan  # the robot never got there: no profile
     raw = RawRun(profiles, plan.reported.copy(), plan.trigger_time.copy(), plan.motion_time)
     return raw, run_truth(cell, truth)
 
