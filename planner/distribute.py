@@ -29,9 +29,11 @@ from typing import Protocol
 import numpy as np
 
 from pathcorr.cell.model import ApplicationProgram, Cell, PathPoint, RobotConfig, build_robot
+from pathcorr.errors import PlanningError
 from pathcorr.geometry import inverse, rotate_correction, skew
 
 from .feasibility import Feasibility
+from .hold import HoldCheck, between_bodies
 from .limits import LimitsProblem, binding, limit_metric
 from .safety import MOVED, apply_on_reject, judge, rows
 from .segment_qp import SegmentSolvers
@@ -75,6 +77,9 @@ class ProgramPlan:
         names: path point names in order.
         accuracy: m, 1-sigma per axis of the robot's accuracy prior.
         limits: the limits QP; feasibility: the kinematic model.
+        between: (n, 3, 3) m^2 covariance of the needed translation over work objects,
+            table frame (:func:`planner.hold.between_bodies`; the ``last_good`` rule);
+            None: no row is ever held (:meth:`hold_check` refuses).
     """
 
     program: ApplicationProgram
@@ -91,6 +96,13 @@ class ProgramPlan:
     accuracy: float
     limits: LimitsProblem
     feasibility: Feasibility
+    between: np.ndarray | None = None
+
+    def hold_check(self) -> HoldCheck:
+        """What a row held under ``on_reject = "last_good"`` is checked against."""
+        if self.between is None:
+            raise PlanningError(f"program {self.program.name!r}: no between-body covariance to hold with")
+        return HoldCheck(self.between, self.limits.rate_bound, self.robot.process_tolerance)
 
 
 @dataclass(frozen=True)
@@ -144,7 +156,8 @@ def _program_plan(cell: Cell, program: ApplicationProgram, solvers: SegmentSolve
         correction_point=cp_index, lever=lever,
         relies_on=np.array([_relies_on(cell, p, k) for p, k in zip(points, cp_index, strict=True)]),
         names=tuple(p.name for p in points), accuracy=float(accuracy),
-        limits=LimitsProblem(robot.limits, distance, solvers), feasibility=feasibility)
+        limits=LimitsProblem(robot.limits, distance, solvers), feasibility=feasibility,
+        between=between_bodies(cell.workobject, points, R_frame_wobj))
 
 
 def plan_cell(cell: Cell, backend: str = "cvxpy",
@@ -231,7 +244,8 @@ def distribute_program(plan: ProgramPlan, estimate: RunEstimate, measured: np.nd
     predicted = ~np.all(known[plan.relies_on], axis=1)
     status, labels, amount = judge(c, x, sigma, finite, failed, predicted, labels, tolerance,
                                    plan.robot.limits, plan.limits.rate_bound)
-    out = apply_on_reject(rows(plan.names, status, x, sigma, labels, amount), plan.robot.on_reject, last)
+    out = apply_on_reject(rows(plan.names, status, x, sigma, labels, amount), plan.robot.on_reject, last,
+                          plan.hold_check())
     return CorrectionTable(plan.robot.name, plan.program.name, plan.robot.frame, plan.robot.vendor,
                            tuple(out), time.perf_counter() - start, plan.T_frame_tcp)
 

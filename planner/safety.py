@@ -19,7 +19,10 @@ Then the robot's ``on_reject`` decides what a rejected, flagged or unavailable r
 carries: ``"nominal"`` zeros (status kept), ``"stop"`` zeros with status rejected (flagged
 rows too: the robot stops; unavailable rows stay unavailable, which the robot treats as
 rejected), ``"last_good"`` the previous run's row of that point when it was applied
-(marked ``held``), zeros otherwise. Nothing beyond a limit is ever in an applied row.
+(marked ``held``) and holding it is honest (:mod:`planner.hold`: its sigma includes the
+variation between work objects and must be within the tolerance, and it must keep the rate
+limit with its applied neighbours), zeros otherwise. Nothing beyond a limit is ever in an
+applied row.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import numpy as np
 from pathcorr.cell.model import ON_REJECT, Limits
 from pathcorr.errors import PlanningError, unknown_choice
 
+from .hold import HoldCheck, hold_rows
 from .table import APPLIED, CorrectionRow, CorrectionTable
 
 MOVED = 1e-9
@@ -86,22 +90,21 @@ def rows(names: tuple[str, ...], status: np.ndarray, x: np.ndarray, sigma: np.nd
 
 
 def apply_on_reject(rows: list[CorrectionRow], on_reject: str,
-                    last: CorrectionTable | None) -> list[CorrectionRow]:
+                    last: CorrectionTable | None, check: HoldCheck | None = None) -> list[CorrectionRow]:
     """What the robot gets for rejected, flagged and unavailable rows (module docstring).
 
     ``last`` is the previous run's table of the same program (for ``"last_good"``); its
-    rows are matched by index and name.
+    rows are matched by index and name; ``check`` (required for ``"last_good"``) is what a
+    held row is checked against (:func:`planner.hold.hold_rows`).
     """
     if on_reject not in ON_REJECT:
         raise PlanningError(unknown_choice("on_reject", on_reject, ON_REJECT))
+    if on_reject == "last_good":
+        if check is None:
+            raise PlanningError("on_reject 'last_good' needs the hold check (planner.hold.HoldCheck)")
+        return hold_rows(list(rows), last, check)
     out = list(rows)
     for i, row in enumerate(rows):
-        if row.status in APPLIED:
-            continue
         if on_reject == "stop" and row.status == "flagged":
             out[i] = replace(row, status="rejected", sigma=0.0)
-        elif on_reject == "last_good" and last is not None and i < len(last.rows):
-            previous = last.rows[i]
-            if previous.name == row.name and previous.status in APPLIED:
-                out[i] = replace(previous, held=True)
     return out

@@ -116,7 +116,7 @@ def _holds(archive: ArchiveStore, views: Iterable[tuple], finals: dict[str, dict
     """The ``last_good`` rows of a batch's runs, in time order; ``finals`` (run id -> final
     held tables) grows by the batch. A previous run not recomputed lends its archived tables."""
     out = {}
-    for run_id, error, previous, tables in views:
+    for run_id, error, previous, tables, checks in views:
         if error:
             continue
         held, note = tables, ""
@@ -127,7 +127,7 @@ def _holds(archive: ArchiveStore, views: Iterable[tuple], finals: dict[str, dict
                     last = read_tables(archive.read_node(f"runs/{previous}/results/{PIPELINE}"))
                 except PathcorrError as exc:
                     last, note = {}, f"no rows held: the previous run's tables are unavailable ({exc})"
-            held = {p: hold(t, last.get(p)) for p, t in tables.items()}
+            held = {p: hold(t, last.get(p), checks[p]) for p, t in tables.items()}
         finals[run_id] = held
         out[run_id] = (previous, held, note)
     return out

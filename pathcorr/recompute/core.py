@@ -45,6 +45,7 @@ from pathcorr.correction.training import PointTraining
 from pathcorr.errors import CellError, EstimationError, PlanningError, TrainingError
 from pathcorr.stats import rms
 from planner.distribute import CellPlan, distribute, plan_cell
+from planner.hold import HoldCheck
 from planner.safety import apply_on_reject
 from planner.segment_qp import BACKENDS, bucket_size
 from planner.table import CorrectionTable
@@ -175,10 +176,11 @@ def recompute_run(ctx: Context, settings: EstimationSettings, features: Features
     return Recomputed(corrections, est, distribute(ctx.plan, est) if ctx.plan is not None else {})
 
 
-def hold(table: CorrectionTable, last: CorrectionTable | None) -> CorrectionTable:
+def hold(table: CorrectionTable, last: CorrectionTable | None, check: HoldCheck) -> CorrectionTable:
     """``table``, planned without a previous table, with its rows held from ``last`` by the
-    ``last_good`` rule (:func:`planner.safety.apply_on_reject`)."""
-    return replace(table, rows=tuple(apply_on_reject(list(table.rows), "last_good", last)))
+    ``last_good`` rule (:func:`planner.safety.apply_on_reject`); ``check`` is the program's
+    (:meth:`planner.distribute.ProgramPlan.hold_check`)."""
+    return replace(table, rows=tuple(apply_on_reject(list(table.rows), "last_good", last, check)))
 
 
 @dataclass(frozen=True)

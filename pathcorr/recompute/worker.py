@@ -226,17 +226,20 @@ def compute_batch(job: Job, run_ids: tuple[str, ...]) -> tuple[tuple[_Done, ...]
     return tuple(done), Timings(read, time.perf_counter() - start - read, cpu=time.process_time() - cpu)
 
 
-def view_batch(batch: tuple[tuple[_Done, ...], Timings]) -> tuple[tuple[str, str, str | None, dict], ...]:
-    """What the client needs of a computed batch: per run its error, previous run and the
-    tables of the programs that hold rows."""
+def view_batch(batch: tuple[tuple[_Done, ...], Timings],
+               ) -> tuple[tuple[str, str, str | None, dict, dict], ...]:
+    """What the client needs of a computed batch: per run its error, previous run, the
+    tables of the programs that hold rows and what their held rows are checked against."""
     out = []
     for d in batch[0]:
         if d.error:
-            out.append((d.run_id, d.error, None, {}))
+            out.append((d.run_id, d.error, None, {}, {}))
             continue
-        held = worker_context(*d.key).held
+        ctx = worker_context(*d.key)
+        checks = {} if ctx.plan is None else {p.program.name: p.hold_check() for p in ctx.plan.programs
+                                              if p.program.name in ctx.held}
         out.append((d.run_id, "", None if d.old is None else d.old.attrs.get(PREVIOUS_RUN),
-                    {p: t for p, t in d.new.tables.items() if p in held}))
+                    {p: t for p, t in d.new.tables.items() if p in ctx.held}, checks))
     return tuple(out)
 
 
