@@ -125,7 +125,7 @@ def applied_within_limits(cell: Cell, tables: dict) -> None:
         p = np.array([pt.T_wobj_tcp[:3, 3] for pt in prog.points])
         bound = limits.rate * np.linalg.norm(np.diff(p, axis=0), axis=1)
         for i, (a, b) in enumerate(zip(rows[:-1], rows[1:], strict=True)):
-            if a.status in APPLIED and b.status in APPLIED and not (a.held or b.held):
+            if a.status in APPLIED and b.status in APPLIED:  # held rows too
                 assert np.linalg.norm(b.correction[:3] - a.correction[:3]) <= bound[i] + 1e-9
 
 

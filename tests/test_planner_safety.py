@@ -9,6 +9,7 @@ import pytest
 from test_planner_distribute import SMALL, FieldEstimate, applied_within_limits
 
 from planner.distribute import distribute, plan_cell
+from planner.table import APPLIED
 
 FLAGGED = (0.2, 0.3)   # m of sill where the estimate is too uncertain for welding
 BEYOND = (0.8, 0.95)   # m of sill where it asks for 3 mm more than the translation limit
@@ -50,6 +51,10 @@ def default_plan(default_cell):
 @pytest.fixture(scope="module", params=["nominal", "stop", "last_good"])
 def setup(request, default_cell):
     cell = weld_with(default_cell, request.param)
+    if request.param == "last_good":  # bodies that repeat to 1/20 of the default: held rows within 0.7 mm
+        wobj = cell.workobject
+        cell = dataclasses.replace(cell, workobject=dataclasses.replace(
+            wobj, placement_sigma=wobj.placement_sigma / 20, production_sigma=wobj.production_sigma / 20))
     return request.param, cell, plan_cell(cell, compile_sizes=(1, 2, 4, 8, 16))
 
 
@@ -63,9 +68,16 @@ def test_bad_points_never_carry_a_wild_correction(setup):
     sigma = np.array([r.sigma for r in table.rows])
     x = table.corrections
     if on_reject == "last_good":
+        check = plan.programs[0].hold_check()
         for i in np.flatnonzero(flagged | beyond):
-            assert not good["weld"].rows[i].held
-            assert table.rows[i] == dataclasses.replace(good["weld"].rows[i], held=True)
+            previous = good["weld"].rows[i]
+            assert not previous.held
+            if table.rows[i].held:  # the previous row with the variation between bodies added
+                assert table.rows[i] == dataclasses.replace(previous, sigma=check.held_sigma(i, previous),
+                                                            held=True)
+                assert previous.sigma < table.rows[i].sigma <= check.tolerance
+            else:  # dropped: it would break the rate with an applied neighbour
+                assert table.rows[i].status not in APPLIED
     else:
         assert not x[flagged | beyond].any()
         assert set(statuses[beyond]) == {"rejected"}

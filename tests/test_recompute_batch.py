@@ -191,18 +191,24 @@ def test_held_rows_follow_the_recorded_previous_runs(jobs, base):
     doubtful = dataclasses.replace(est, cov=est.cov * scale, joint=JointBlocks(
         *(getattr(est.joint, b) * scale for b in ("T", "dd", "dT", "d_next"))))
     bad = distribute(plan, doubtful)["inspect"]
+    # a loose tolerance: this test is about which run lends the rows, not whether they may be held
+    check = dataclasses.replace(next(p for p in plan.programs if p.program.name == "inspect").hold_check(),
+                                tolerance=1.0)
+    c = {"inspect": check}
     finals: dict = {}
-    first = _holds(open_archive(base), [("a", "", None, {"inspect": good}), ("b", "", "a", {"inspect": bad}),
-                                        ("x", "failed", None, {})], finals)
-    second = _holds(open_archive(base), [("c", "", "b", {"inspect": bad}), ("d", "", "r1", {"inspect": bad}),
-                                         ("e", "", "gone", {"inspect": bad})], finals)
+    first = _holds(open_archive(base), [("a", "", None, {"inspect": good}, c),
+                                        ("b", "", "a", {"inspect": bad}, c),
+                                        ("x", "failed", None, {}, {})], finals)
+    second = _holds(open_archive(base), [("c", "", "b", {"inspect": bad}, c),
+                                         ("d", "", "r1", {"inspect": bad}, c),
+                                         ("e", "", "gone", {"inspect": bad}, c)], finals)
     assert first["a"] == (None, {"inspect": good}, "") and "x" not in first
     b, c = first["b"][1]["inspect"], second["c"][1]["inspect"]
     assert all(r.held for r in b.rows) and [r.correction.tolist() for r in b.rows] == [
         r.correction.tolist() for r in good.rows]
     assert c.rows == b.rows  # held again: still the last good rows of run a
     d = second["d"][1]["inspect"]  # r1 is not recomputed here: its archived tables lend the rows
-    assert d.rows == hold(bad, jobs[0].run.tables["inspect"]).rows
+    assert d.rows == hold(bad, jobs[0].run.tables["inspect"], check).rows
     assert second["e"][1]["inspect"] == bad and "previous run's tables are unavailable" in second["e"][2]
 
 

@@ -46,6 +46,7 @@ from pathcorr.recompute.core import (
     summarise,
 )
 from planner.distribute import distribute, plan_cell
+from planner.safety import apply_on_reject
 
 TIME = "2026-05-01T10:00:00Z"
 
@@ -175,10 +176,13 @@ def test_hold_is_the_planners_last_good_rule(job, plan):
         *(getattr(est.joint, b) * scale for b in ("T", "dd", "dT", "d_next"))))
     want = distribute(plan, doubtful, on_reject_last=good)["inspect"]
     raw = distribute(plan, doubtful)["inspect"]
-    got = hold(raw, good["inspect"])
-    assert "flagged" in raw.statuses and sum(r.held for r in want.rows) > 0  # the rule acts here
-    _assert_tables_equal({"inspect": got}, {"inspect": want}, timing=False)
-    _assert_tables_equal({"inspect": hold(raw, None)}, {"inspect": raw})
+    check = next(p for p in plan.programs if p.program.name == "inspect").hold_check()
+    _assert_tables_equal({"inspect": hold(raw, good["inspect"], check)}, {"inspect": want}, timing=False)
+    loose = dataclasses.replace(check, tolerance=1.0)  # the default cell's bodies vary beyond 2 mm
+    got = hold(raw, good["inspect"], loose)
+    assert "flagged" in raw.statuses and sum(r.held for r in got.rows) > 0  # the rule acts here
+    assert got.rows == tuple(apply_on_reject(list(raw.rows), "last_good", good["inspect"], loose))
+    _assert_tables_equal({"inspect": hold(raw, None, check)}, {"inspect": raw})
 
 
 def test_a_table_does_not_depend_on_what_the_worker_planned_before(job):
