@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_interface_session import Wire, start_measuring, train_directly
+from test_interface_session import SessionLink, Wire, start_measuring, train_directly
 
 from pathcorr.cli import main
 from pathcorr.correction.isolation import gate_offsets, reported_gates
@@ -22,11 +22,13 @@ from pathcorr.correction.station import Station
 from pathcorr.errors import KinematicsError
 from pathcorr.geometry import pose_to_kuka
 from pathcorr.interface import messages as m
+from pathcorr.interface.client import Client
 from pathcorr.interface.hub import Hub
 from pathcorr.interface.session import Session
 from pathcorr.simulation.controller import measure, train_station
 from pathcorr.simulation.job import run_job
 from pathcorr.simulation.job_report import run_json, run_text
+from pathcorr.simulation.robot_sim import measurement_robot
 from pathcorr.simulation.runs import plan_measurement, run_truth
 from pathcorr.simulation.sensor_source import SimulatedSensor
 
@@ -185,3 +187,31 @@ def test_pathcorr_run_exits_0_and_names_the_failed_point(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "failed points (1;" in out
     assert "X1: point 'X1' (feature 'sill', program 'measure'): training failed: robot 'meas': IK" in out
+
+
+class BlindAtOnePoint(LosesOneProfile):
+    """A sensor source that never sees the feature while training one point (occluded)."""
+
+    def training_profile(self, point, offset):
+        profile = self.sensor.training_profile(point, offset)
+        return np.full_like(profile, np.nan) if point == self.point else profile
+
+    def run_profiles(self, triggers):
+        return self.sensor.run_profiles(triggers)
+
+
+@pytest.mark.slow
+def test_a_training_failed_over_the_wire_costs_that_point_only(default_cell):
+    cell, blind = default_cell, 20
+    hub = Hub(Station(cell, BlindAtOnePoint(SimulatedSensor(cell, 9), blind)))
+    report = measurement_robot(Client(SessionLink(Session(hub, "meas"))), cell, "WO-1")
+    name = cell.measurement.points[blind].name
+    statuses = [t.status for t in report.trainings]
+    assert statuses.count("FAILED") == 1 and statuses[blind] == "FAILED"
+    assert report.run_state == "READY"
+    run = hub.station.last_run()
+    reason = run.corrections.features.reason[blind]
+    assert reason.startswith(f"point {name!r} (feature {cell.measurement.points[blind].feature!r}, "
+                             "program 'measure'): training failed: feature not found")
+    assert np.flatnonzero(~run.corrections.features.ok).tolist() == [blind]
+    assert np.all(np.isfinite(run.estimate.corrections[blind]))

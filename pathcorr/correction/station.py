@@ -8,6 +8,7 @@ answering correction requests from the last finished run. Profiles come from a
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -24,6 +25,8 @@ from pathcorr.correction.training import PointTraining, train_from_samples
 from pathcorr.errors import NoRunError, OutOfOrderError, PathcorrError, TrainingError, UnknownPointError
 from pathcorr.features import extract
 from planner.distribute import CellPlan, distribute, plan_cell
+
+log = logging.getLogger(__name__)
 
 
 class SensorSource(Protocol):
@@ -118,16 +121,17 @@ class Station:
     def training_failed(self, point: int, error: PathcorrError | str) -> str:
         """Record that ``point`` could not be trained (``error``: why); returns the reason.
 
-        The point is *untrained*: the other points' trainings and the runs go on, and in
-        every run it is a failed point (no measurement, filled by the estimate). An open
-        training is closed. A later successful training of the point replaces this.
+        A point trained before keeps that training. Otherwise the point is *untrained*: the
+        other points' trainings and the runs go on, and in every run it is a failed point (no
+        measurement, filled by the estimate). An open training is closed. A later successful
+        training of the point replaces this.
         """
         i = self._point(point)
         self._training = None
         reason = point_failure(self.cell, i, f"training failed: {error}")
-        self.trainings[i] = None
-        self.untrained[i] = reason
-        self._models = None
+        if self.trainings[i] is None:
+            self.untrained[i] = reason
+            self._models = None
         return reason
 
     def correction_models(self) -> tuple[CorrectionModel, np.ndarray]:
@@ -202,7 +206,10 @@ class Station:
                              distribute=lambda est: distribute(plan, est, last), prior_for=self._prior,
                              failed={**run.failed, **self.untrained})
         self.runs.append(result)
-        if self.on_run is not None:
+        if self.on_run is not None and self.untrained:  # the archive keeps complete trainings only
+            log.warning("run %d not archived: points %s are untrained", result.run_id,
+                        ", ".join(points[i].name for i in sorted(self.untrained)))
+        elif self.on_run is not None:
             self.on_run(tuple(t for t in self.trainings if t is not None), result)
         return result
 

@@ -253,12 +253,14 @@ class Hub:
         point = self.cell.measurement.points[t.point]
         self.training = None
         failed = t.failed[0] if t.failed else ""
-        if not failed:
+        if failed:  # a sample failed: the station hears of it here (untrained unless trained before)
+            failed = self.station.training_failed(t.point, failed)
+        else:
             try:
                 training = self.station.train_end()
             except (ProtocolError, StationError):
                 raise
-            except PathcorrError as exc:
+            except PathcorrError as exc:  # the station recorded it
                 failed = str(exc)
         if failed:
             log.warning("%s: training of %s failed: %s", session.peer, point.name, failed)
@@ -304,7 +306,8 @@ class Hub:
     def run_end(self, session: Session) -> None:
         """RUN_END: every point measured? Then compute the corrections in the background."""
         run = self._own_run(session, "RUN_END")
-        missing = [n for i, n in enumerate(self.point_names) if i not in run.measured]
+        missing = [n for i, n in enumerate(self.point_names)
+                   if i not in run.measured and i not in self.station.untrained]
         if missing:
             more = f" (+{len(missing) - 4} more)" if len(missing) > 4 else ""
             raise refuse(ErrorCode.OUT_OF_ORDER, f"RUN_END: not measured: {', '.join(missing[:4])}{more}")
