@@ -16,8 +16,10 @@ import numpy as np
 import pytest
 from test_interface_session import SessionLink, Wire, start_measuring, train_directly
 
+from pathcorr.cell.loader import load_cell
 from pathcorr.cli import main
 from pathcorr.correction.isolation import gate_offsets, reported_gates
+from pathcorr.correction.point_noise import cell_feature_noise
 from pathcorr.correction.station import Station
 from pathcorr.errors import KinematicsError
 from pathcorr.geometry import pose_to_kuka
@@ -174,19 +176,45 @@ def test_a_point_failed_in_the_run_is_named_and_the_run_goes_on(default_cell):
     assert again.corrections.features.ok[bad]
 
 
-@pytest.mark.slow
-def test_pathcorr_run_exits_0_and_names_the_failed_point(tmp_path, capsys):
+FIRST_SERIES = '[[programs.measure.series]]\nfeature = "sill"\n'
+BEHIND = ('[[programs.measure.points]]\nname = "BK"\nfeature = "pillar"\nat_mm = 120.0\ndofs = ["y", "z"]\n'
+          'tilt_deg = [50.0, 0.0, 0.0]\n')
+"""A pillar (T-joint fillet) point seen from the wall's back: no feature at its nominal."""
+UNREACHABLE = ('[[programs.measure.points]]\nname = "X1"\nfeature = "sill"\nat_mm = 600.0\n'
+               'tilt_deg = [70.0, 0.0, 0.0]\n')
+"""A sill point the measurement robot's wrist cannot reach."""
+
+
+def cell_text_with(*points: str) -> str:
+    """The default cell file with ``points`` first in the measurement program."""
     text = (Path(__file__).parents[1] / "cells" / "default.toml").read_text(encoding="utf-8")
-    first = '[[programs.measure.series]]\nfeature = "sill"\n'
-    assert first in text
-    path = tmp_path / "unreachable.toml"
-    path.write_text(text.replace(first, '[[programs.measure.points]]\nname = "X1"\nfeature = "sill"\n'
-                                        'at_mm = 600.0\ntilt_deg = [70.0, 0.0, 0.0]\n' + first, 1),
-                    encoding="utf-8")
+    assert FIRST_SERIES in text
+    return text.replace(FIRST_SERIES, "".join(points) + FIRST_SERIES, 1)
+
+
+def test_a_point_seen_from_behind_does_not_set_its_features_noise(default_cell, tmp_path):
+    path = tmp_path / "behind.toml"
+    path.write_text(cell_text_with(BEHIND), encoding="utf-8")
+    cell = load_cell(path)
+    got, want = cell_feature_noise(cell), cell_feature_noise(default_cell)
+    pillar = [i for i, p in enumerate(cell.measurement.points) if p.feature == "pillar" and p.name != "BK"]
+    b01 = default_cell.measurement.index("B01")
+    ratio = np.sqrt(np.diagonal(got[pillar[0]])[:2] / np.diagonal(want[b01])[:2])
+    assert np.all((ratio > 0.8) & (ratio < 1.25)), ratio  # the other pillar points' view, not BK's
+
+
+@pytest.mark.slow
+def test_pathcorr_run_exits_0_and_names_the_failed_points(tmp_path, capsys):
+    path = tmp_path / "broken.toml"
+    path.write_text(cell_text_with(BEHIND, UNREACHABLE), encoding="utf-8")
     assert main(["run", "--cell", str(path), "--no-archive"]) == 0
     out = capsys.readouterr().out
-    assert "failed points (1;" in out
+    assert "failed points (2;" in out
+    assert ("BK: point 'BK' (feature 'pillar', program 'measure'): training failed: feature not found "
+            "(non-finite values) at nominal") in out
     assert "X1: point 'X1' (feature 'sill', program 'measure'): training failed: robot 'meas': IK" in out
+    robots = out[out.index("application robots"):]
+    assert "rejected" not in robots and "flagged" not in robots  # the others correct as usual
 
 
 class BlindAtOnePoint(LosesOneProfile):

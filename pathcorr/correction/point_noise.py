@@ -35,23 +35,25 @@ CHARACTERISATION_PROFILES = 400
 def feature_noise(cell: Cell, rng: np.random.Generator, n: int = CHARACTERISATION_PROFILES) -> np.ndarray:
     """Feature-value covariance (N, 3, 3) per correction point, from its feature's nominal view.
 
-    One characterisation per feature (its first correction point's nominal relation), with
-    ``n`` profiles drawn from the sensor's noise figures; a floor of 1e-12 (m or rad)^2 on
-    the diagonal keeps a noise-free sensor's covariance invertible.
+    One characterisation per feature (its first correction point's nominal relation whose
+    feature is found in at least half the profiles: a point seen from behind or out of range
+    must not set its feature's noise for the others), with ``n`` profiles drawn from the
+    sensor's noise figures; a floor of 1e-12 (m or rad)^2 on the diagonal keeps a noise-free
+    sensor's covariance invertible. A feature no point sees gets NaN.
     """
     points = cell.measurement.points
     by_feature: dict[str, np.ndarray] = {}
     for f in cell.workobject.features:
-        first = next((p for p in points if p.feature == f.name), None)
-        if first is None:
-            continue
-        T_wobj_sensor = first.T_wobj_tcp @ inverse(cell.sensor.T_sensor_tcp)
-        T_sensor_feature = np.repeat((inverse(T_wobj_sensor) @ first.T_wobj_feature)[None], n, axis=0)
-        profiles = simulate_profiles(T_sensor_feature, f.section, cell.sensor.spec, rng)
-        batch = extract_batch(profiles, f.section.kind)
-        values = batch.values[batch.ok]
-        cov = np.cov(values.T) if len(values) > 3 else np.full((3, 3), np.nan)
-        by_feature[f.name] = cov + 1e-12 * np.eye(3)
+        by_feature[f.name] = np.full((3, 3), np.nan)
+        for point in (p for p in points if p.feature == f.name):
+            T_wobj_sensor = point.T_wobj_tcp @ inverse(cell.sensor.T_sensor_tcp)
+            T_sensor_feature = np.repeat((inverse(T_wobj_sensor) @ point.T_wobj_feature)[None], n, axis=0)
+            profiles = simulate_profiles(T_sensor_feature, f.section, cell.sensor.spec, rng)
+            batch = extract_batch(profiles, f.section.kind)
+            values = batch.values[batch.ok]
+            if len(values) > max(3, n // 2):
+                by_feature[f.name] = np.cov(values.T) + 1e-12 * np.eye(3)
+                break
     return np.stack([by_feature[p.feature] for p in points])
 
 
