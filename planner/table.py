@@ -54,7 +54,8 @@ class CorrectionRow:
         limit: one of :data:`LIMITS`.
         clipped_by: how much the limit took off: rad for "rotation", m otherwise; 0 if none.
         held: True when the row is the previous run's row, held under ``on_reject =
-            "last_good"`` (its status, correction and sigma are that run's).
+            "last_good"`` (its status and correction are that run's; its sigma adds the
+            variation between work objects, :mod:`planner.hold`).
     """
 
     name: str
