@@ -63,7 +63,11 @@ def _run(args: argparse.Namespace) -> int:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(run_json(result), fh, indent=1)
         print(f"\nwrote {args.json}")
-    if archive is not None:
+    untrained = [p.name for p, t in zip(result.cell.measurement.points, result.trainings, strict=True)
+                 if t is None]
+    if archive is not None and untrained:  # the archive keeps trainings of every point only
+        print(f"\nnot archived: points {', '.join(untrained)} are untrained")
+    elif archive is not None:
         print(f"\n{_archive_job(result, archive)}")
     return 0
 

@@ -8,7 +8,8 @@ import pytest
 
 from pathcorr.cell.loader import load_cell, parse_cell
 from pathcorr.cell.model import build_robot
-from pathcorr.correction.configuration_check import CONFIG_CHANGED, changed_points, mark_failed
+from pathcorr.correction.configuration_check import CONFIG_CHANGED, changed_points
+from pathcorr.correction.isolation import mark_failed
 from pathcorr.errors import CellError
 from pathcorr.kinematics.configuration import Configuration, configuration_of
 from pathcorr.simulation.controller import measure, train_station
@@ -152,7 +153,7 @@ def test_mark_failed_keeps_the_other_points():
     from pathcorr.correction.pipeline import Features
     f = Features(np.arange(9.0).reshape(3, 3), np.array([True, True, False]), ("", "", "no edge"),
                  np.full(3, 1e-5))
-    out = mark_failed(f, np.array([True, False, False]), CONFIG_CHANGED)
+    out = mark_failed(f, {0: CONFIG_CHANGED})
     assert out.reason == (CONFIG_CHANGED, "", "no edge")
     assert out.ok.tolist() == [False, True, False]
     assert np.all(np.isnan(out.values[0])) and np.array_equal(out.values[1], f.values[1])

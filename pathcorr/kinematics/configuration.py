@@ -240,24 +240,34 @@ def ik_near_home(robot: Robot, T_base_flange: np.ndarray, q_home: np.ndarray,
 
 def walk_configured(robot: Robot, T_base_flange: np.ndarray, wanted: list[Configuration | None],
                     q_home: np.ndarray, names: list[str]) -> tuple[np.ndarray, tuple[Configuration, ...]]:
-    """Joint values (N, nq) and configurations of a path of flange poses (N, 4, 4), in order.
+    """Joint values (N, nq), configurations and failures of a path of flange poses (N, 4, 4).
 
     ``wanted[i]`` fixes point ``i``'s configuration; None keeps the previous point's flags
     (the first point: those of its damped least-squares IK from ``q_home``, or on an OPW
-    robot where that fails the analytic solution nearest ``q_home``). Turns left free follow the path (the
-    turn nearest the previous point's joints), so the path never flips.
+    robot where that fails the analytic solution nearest ``q_home``). Turns left free follow
+    the path (the turn nearest the previous point's joints), so the path never flips. A point
+    the robot cannot reach costs that point only: NaN joints, the configuration it was asked
+    for (None if none was known yet) and the reason in ``failed[i]`` ("" for a reached point);
+    the path goes on from the previous point.
     """
-    qs, configs = [], []
+    qs, configs, failed = [], [], []
     previous: Configuration | None = None
     q_prev = np.asarray(q_home, dtype=float)
     for i, T in enumerate(T_base_flange):
         want = wanted[i] if wanted[i] is not None else (previous.branch() if previous else None)
-        if want is None:
-            q = ik_near_home(robot, T, q_prev, f"point {names[i]!r}")
-        else:
-            q = ik_in_configuration(robot, T, want, q_prev, f"point {names[i]!r}")
+        try:
+            if want is None:
+                q = ik_near_home(robot, T, q_prev, f"point {names[i]!r}")
+            else:
+                q = ik_in_configuration(robot, T, want, q_prev, f"point {names[i]!r}")
+        except KinematicsError as exc:
+            qs.append(np.full_like(q_prev, np.nan))
+            configs.append(want)
+            failed.append(str(exc))
+            continue
         previous = configuration_of(robot, q)
         qs.append(q)
         configs.append(previous)
+        failed.append("")
         q_prev = q
-    return np.array(qs), tuple(configs)
+    return np.array(qs), tuple(configs), tuple(failed)

@@ -21,6 +21,7 @@ import numpy as np
 
 from pathcorr.cell.model import Cell, RobotConfig, build_robot
 from pathcorr.correction.pipeline import RawRun
+from pathcorr.errors import KinematicsError
 from pathcorr.geometry import apply_correction, dof_indices, inverse, rotate_correction
 from pathcorr.kinematics.configuration import Configuration, ik_in_configuration, walk_configured
 from pathcorr.kinematics.robot import Robot
@@ -129,12 +130,14 @@ def training_measure(cell: Cell, truth: Truth, i: int, rng: np.random.Generator,
     the sensor takes a profile at the true pose (with repeatability noise when the cell has
     robot errors).
     """
+    point = cell.measurement.points[i]
     if configuration is None or q_seed is None:
         plan = plan_measurement(cell)
         configuration, q_seed = plan.configurations[i], plan.q[i]
+    if configuration is None or not np.all(np.isfinite(q_seed)):
+        raise KinematicsError(f"training of point {point.name!r}: the robot cannot reach it")
     branch = configuration.branch()  # a point at +-180 deg may cross a turn boundary
     mover = Mover.create(cell, cell.measurement_robot, truth)
-    point = cell.measurement.points[i]
     section = cell.workobject.feature(point.feature).section
     what = f"training of point {point.name!r}"
     mover.q = np.asarray(q_seed, dtype=float).copy()
@@ -163,7 +166,9 @@ class MeasurementPlan:
     the TCP poses it reports there, ``dq_ds`` (N, nq) the joint rate per metre of path at
     each trigger (to place the capture ``speed * dt`` later), ``trigger_time`` (N,) s,
     ``motion_time`` s and ``configurations`` (N,) the robot configuration at each trigger
-    (what the controller reports with the point).
+    (what the controller reports with the point). ``unreachable`` (N,) says why the controller
+    could not reach a point ("" = reached); such a point has NaN joints, its nominal pose as
+    ``reported`` and no profile.
     """
 
     mode: str
@@ -173,7 +178,8 @@ class MeasurementPlan:
     speed: np.ndarray
     trigger_time: np.ndarray
     motion_time: float
-    configurations: tuple[Configuration, ...] = ()
+    configurations: tuple[Configuration | None, ...] = ()
+    unreachable: tuple[str, ...] = ()
 
 
 def plan_measurement(cell: Cell, mode: str = "flyby",
@@ -197,20 +203,30 @@ def plan_measurement(cell: Cell, mode: str = "flyby",
     mover = Mover(config, nominal, nominal, cell.workobject.T_world_wobj, config.home.copy())
     wanted = [p.configuration for p in points] if configurations is None else list(configurations)
     at = np.stack([mover.flange_pose(path.pose_near(i, 0.0)) for i in range(len(points))])
-    q, confs = walk_configured(nominal, at, wanted, config.home, [p.name for p in points])
+    q, confs, failed = walk_configured(nominal, at, wanted, config.home, [p.name for p in points])
+    unreachable = [f"unreachable: {why}" if why else "" for why in failed]
     dq = []
     for i, c in enumerate(confs):
-        mover.q = q[i]
-        ahead = mover.joints_for(path.pose_near(i, _DS), c.branch(), f"point {points[i].name!r}")
-        mover.q = q[i]
-        behind = mover.joints_for(path.pose_near(i, -_DS), c.branch(), f"point {points[i].name!r}")
-        dq.append((ahead - behind) / (2 * _DS))
-    reported = np.stack([mover.reported(qi) for qi in q])
+        dq.append(np.zeros(nominal.nq))
+        if unreachable[i]:
+            continue
+        try:
+            mover.q = q[i]
+            ahead = mover.joints_for(path.pose_near(i, _DS), c.branch(), f"point {points[i].name!r}")
+            mover.q = q[i]
+            behind = mover.joints_for(path.pose_near(i, -_DS), c.branch(), f"point {points[i].name!r}")
+        except KinematicsError as exc:  # at the edge of the reach: this point only
+            q[i], unreachable[i] = np.nan, f"unreachable: {exc}"
+            continue
+        dq[i] = (ahead - behind) / (2 * _DS)
+    unreachable = tuple(unreachable)
+    reported = np.stack([p.T_wobj_tcp.copy() if why else mover.reported(qi)
+                         for p, qi, why in zip(points, q, unreachable, strict=True)])
     if mode == "flyby":
         times, total = path.trigger_times(), path.flyby_time()
-        return MeasurementPlan(mode, q, reported, np.array(dq), speed, times, total, confs)
+        return MeasurementPlan(mode, q, reported, np.array(dq), speed, times, total, confs, unreachable)
     return MeasurementPlan(mode, q, reported, np.zeros_like(q), speed, path.stop_and_go_times(),
-                           path.stop_and_go_time(), confs)
+                           path.stop_and_go_time(), confs, unreachable)
 
 
 def simulate_measurement_run(
@@ -228,11 +244,14 @@ def simulate_measurement_run(
     dt = cell.sensor.trigger_latency + cell.sensor.trigger_jitter * rng.standard_normal(n)
     q_capture = plan.q + plan.dq_ds * (plan.speed * dt)[:, None]
     noise = cell.simulation.robot_errors
-    true_tcp = np.stack([mover.actual(q, rng if noise else None) for q in q_capture])
     points = cell.measurement.points
+    reached = np.all(np.isfinite(q_capture), axis=1)
+    true_tcp = np.stack([mover.actual(q, rng if noise else None) if ok else p.T_wobj_tcp.copy()
+                         for q, ok, p in zip(q_capture, reached, points, strict=True)])
     T_nom = np.stack([p.T_wobj_feature for p in points])
     dev = np.stack([truth.deviation(p.feature, p.at) for p in points])
     profiles = _profiles(cell, _sensor_feature(cell, truth.T_wobj_feature(T_nom, dev), true_tcp), rng)
+    profiles[~reached] = np.nan  # the robot never got there: no profile
     raw = RawRun(profiles, plan.reported.copy(), plan.trigger_time.copy(), plan.motion_time)
     return raw, run_truth(cell, truth)
 
