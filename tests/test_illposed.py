@@ -116,7 +116,7 @@ def test_station_trains_from_the_other_samples_when_one_fails(default_cell):
 
 def test_station_names_point_feature_dof_and_reason(default_cell):
     p = default_cell.measurement.points[0]
-    with pytest.raises(TrainingError, match=rf"point {p.name} \(feature 'sill'\) failed: no usable "
+    with pytest.raises(TrainingError, match=rf"point '{p.name}' \(feature 'sill', program 'measure'\): training failed: no usable "
                        r"sample left for DOF\(s\) 'z': feature not found at DOF 'z' offset "
                        r"\[0, 0, -0\.004, .*\(m, rad\): \w+"):
         _train_point0(default_cell, lambda o: o[2] != 0)

@@ -60,7 +60,7 @@ def test_failed_trainings_cost_their_points_only(broken_job, default_cell):
     job, points = broken_job, broken_job.cell.measurement.points
     failed = dict(job.failures())
     assert set(failed) == {points[OUT_OF_RANGE].name, points[FAR].name}
-    for i, what in ((OUT_OF_RANGE, "feature not found"), (FAR, "IK did not converge")):
+    for i, what in ((OUT_OF_RANGE, "feature not found"), (FAR, "has no joint solution")):
         reason = failed[points[i].name]
         assert job.trainings[i] is None and not job.corrections.features.ok[i]
         assert all(s in reason for s in (repr(points[i].name), repr(points[i].feature), "'measure'",
@@ -85,7 +85,9 @@ def test_failed_trainings_cost_their_points_only(broken_job, default_cell):
 def test_an_unreachable_point_is_planned_as_unreachable_alone(default_cell):
     cell = broken_cell(default_cell)
     plan = plan_measurement(cell)
-    assert "IK did not converge" in plan.unreachable[FAR]
+    # 3 m up: out of reach, said by the analytic IK of the point's configuration
+    assert f"point {cell.measurement.points[FAR].name!r}" in plan.unreachable[FAR]
+    assert "has no joint solution" in plan.unreachable[FAR]
     assert [i for i, why in enumerate(plan.unreachable) if why] == [FAR]
     assert np.all(np.isnan(plan.q[FAR])) and np.all(np.isfinite(np.delete(plan.q, FAR, axis=0)))
     np.testing.assert_array_equal(plan.reported[FAR], cell.measurement.points[FAR].T_wobj_tcp)
