@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import stats
 
-from pathcorr.errors import EstimationError, unknown_choice
+from pathcorr.errors import EstimationError
 
 from .estimate import OUTLIER_WEIGHT, Estimate
 from .marginals import JointBlocks
@@ -88,6 +88,8 @@ class Consistency:
         flagged: the residuals do not fit the noise model.
         message: one line for people, e.g. ``"model mismatch: residual scale 3.7x the
             modelled noise (p = 1e-09)"``.
+        action: what the run did about it: ``"none"`` (consistent, or not acted on yet) or
+            one of :data:`ON_MISMATCH` (set by the caller that applies the cell's setting).
     """
 
     nis: float
@@ -100,6 +102,7 @@ class Consistency:
     p_threshold: float
     flagged: bool
     message: str
+    action: str = "none"
 
 
 def prior_cost(est: Estimate) -> float:
@@ -187,9 +190,3 @@ def inflated(est: Estimate, factor: float) -> Estimate:
     joint = JointBlocks(T=j.T * factor, dd=j.dd * factor, dT=j.dT * factor, d_next=j.d_next * factor)
     return replace(est, T_cov=est.T_cov * factor, cov=est.cov * factor, joint=joint)
 
-
-def check_choice(on_mismatch: str) -> str:
-    """``on_mismatch`` if it is one of :data:`ON_MISMATCH`, else an error naming the choices."""
-    if on_mismatch not in ON_MISMATCH:
-        raise EstimationError(unknown_choice("on_mismatch", on_mismatch, ON_MISMATCH))
-    return on_mismatch

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from estimation.consistency import ON_MISMATCH
 from pathcorr.cell.model import (
     CORRECTION_FRAMES,
     ON_REJECT,
@@ -23,6 +24,7 @@ from pathcorr.cell.model import (
     ApplicationProgram,
     Cell,
     CorrectionPoint,
+    EstimationConfig,
     FeatureConfig,
     InterfaceConfig,
     Limits,
@@ -376,6 +378,15 @@ def _interface(t: Table) -> InterfaceConfig:
     return out
 
 
+def _estimation(t: Table) -> EstimationConfig:
+    out = EstimationConfig(
+        consistency_p=t.number("consistency_p", default=1e-3, positive=True, maximum=0.5),
+        on_mismatch=t.text("on_mismatch", default="flag", choices=ON_MISMATCH),
+    )
+    t.done()
+    return out
+
+
 def _with_sensor_tcp(robot: RobotConfig, sensor: SensorConfig, top: Table) -> RobotConfig:
     """The measurement robot's TCP is the sensor TCP: derived, never typed twice."""
     if robot.name != sensor.robot:
@@ -420,6 +431,7 @@ def parse_cell(data: dict, file: str, base_dir: Path | None = None) -> Cell:
         applications=apps,
         simulation=_simulation(top.table("simulation", default={}), meas),
         interface=_interface(top.table("interface", default={})),
+        estimation=_estimation(top.table("estimation", default={})),
     )
     head.done()
     top.done()

@@ -261,6 +261,20 @@ class InterfaceConfig:
 
 
 @dataclass(frozen=True)
+class EstimationConfig:
+    """The cell file's ``[estimation]`` table: the run-level consistency check
+    (:mod:`estimation.consistency`).
+
+    ``consistency_p``: a run whose residuals have a p-value below it is a model mismatch;
+    ``on_mismatch``: what such a run does: ``"flag"`` (report it), ``"inflate"`` (every
+    covariance scaled by the squared residual scale) or ``"refuse"`` (all table rows rejected).
+    """
+
+    consistency_p: float = 1e-3
+    on_mismatch: str = "flag"
+
+
+@dataclass(frozen=True)
 class Cell:
     """A whole robot cell as loaded from its file (``source``)."""
 
@@ -274,6 +288,7 @@ class Cell:
     applications: tuple[ApplicationProgram, ...]
     simulation: SimulationConfig
     interface: InterfaceConfig = field(default_factory=InterfaceConfig)
+    estimation: EstimationConfig = field(default_factory=EstimationConfig)
 
     def robot(self, name: str) -> RobotConfig:
         """The robot called ``name``; :class:`CellError` lists the valid names otherwise."""

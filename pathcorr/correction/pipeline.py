@@ -8,11 +8,12 @@ model, never the truth.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from estimation import Estimate, EstimationProblem, EstimationSettings, PriorGraph, estimate, prepare_prior
+from estimation.consistency import Consistency, check, inflated
 from pathcorr.cell.model import Cell
 from pathcorr.correction.pointwise import CorrectionModel, apply
 from pathcorr.errors import EstimationError, TrainingError
@@ -169,7 +170,9 @@ class RunResult:
 
     ``profiles`` (N, n, 2) and ``T_wobj_tcp_reported`` (N, 4, 4) are its input; the per-point
     ``corrections`` (paper eq. 7/8), the joint ``estimate`` and, per application program,
-    the correction ``tables`` sent to the robots are its output.
+    the correction ``tables`` sent to the robots are its output; ``consistency`` says whether
+    the run's residuals fit the noise model (:mod:`estimation.consistency`; ``estimate`` is the
+    inflated one when the cell says ``on_mismatch = "inflate"`` and the run is flagged).
     """
 
     run_id: int
@@ -179,6 +182,32 @@ class RunResult:
     corrections: PointCorrections
     estimate: Estimate
     tables: dict
+    consistency: Consistency | None = None
+
+
+def section_kinds(cell: Cell) -> np.ndarray:
+    """(N,) str: the section kind of each correction point's feature (the consistency check's groups)."""
+    return np.array([_section_kind(cell, i)[0] for i in range(len(cell.measurement.points))])
+
+
+def refused(tables: dict) -> dict:
+    """``tables`` with every row rejected (no correction, sigma 0): a run refused for a model
+    mismatch; the reason is its :class:`Consistency` message."""
+    return {name: replace(t, rows=tuple(replace(r, status="rejected", correction=np.zeros(6), sigma=0.0,
+                                                limit="", clipped_by=0.0, held=False) for r in t.rows))
+            for name, t in tables.items()}
+
+
+def checked(cell: Cell, est: Estimate) -> tuple[Estimate, Consistency]:
+    """The run-level consistency check of ``est`` with the cell's ``[estimation]`` settings,
+    and the estimate the tables use: under ``on_mismatch = "inflate"`` a flagged run's
+    covariances times ``scale^2`` (when the scale exceeds 1)."""
+    config = cell.estimation
+    result = check(est, section_kinds(cell), config.consistency_p)
+    action = config.on_mismatch if result.flagged else "none"
+    if action == "inflate" and result.scale > 1.0:
+        est = inflated(est, result.scale**2)
+    return est, replace(result, action=action)
 
 
 def process_run(
@@ -207,6 +236,9 @@ def process_run(
     corrections = correct_features(cell, model, features, T_wobj_tcp_reported)
     problem = estimation_problem(cell, corrections, cov)
     prior = prior_for(problem) if prior_for is not None else None
-    est = estimate(problem, settings or EstimationSettings(), prior=prior)
+    est, consistency = checked(cell, estimate(problem, settings or EstimationSettings(), prior=prior))
     tables = distribute(est) if distribute is not None else {}
-    return RunResult(run_id, workobject, profiles, T_wobj_tcp_reported, corrections, est, tables)
+    if consistency.action == "refuse":
+        tables = refused(tables)
+    return RunResult(run_id, workobject, profiles, T_wobj_tcp_reported, corrections, est, tables,
+                     consistency)

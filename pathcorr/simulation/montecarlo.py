@@ -120,22 +120,31 @@ def monte_carlo(
     fail: float = 0.0,
     outliers: float = 0.0,
     keep_truth: bool = False,
+    wrap: Callable[[SimulatedSensor], object] | None = None,
+    run_world: Cell | None = None,
 ) -> MonteCarlo:
     """``runs`` measurement runs of new work objects after one training; see :class:`MonteCarlo`.
 
     ``fail`` and ``outliers`` corrupt that fraction of each run's profiles
     (:class:`CorruptedSensor`). ``keep(result, run_truth)`` is called per run, with the
     world's :class:`pathcorr.simulation.truth.Truth` as a third argument if ``keep_truth``.
+    The station always models ``cell``; the world can differ from it on purpose
+    (:mod:`pathcorr.simulation.mismatch`): ``wrap(sensor)`` is the sensor source of the
+    training and the runs (e.g. noisier features), ``run_world`` the cell the simulated world
+    follows after the training (e.g. a moved measurement-robot TCP).
     """
     sensor = SimulatedSensor(cell, seed, mode=mode)
-    station = train_station(cell, sensor)
-    corrupted = CorruptedSensor(sensor, np.random.default_rng([seed, 99]), fail, outliers)
+    source = sensor if wrap is None else wrap(sensor)
+    station = train_station(cell, source)
+    if run_world is not None:
+        sensor.cell = run_world
+    corrupted = CorruptedSensor(source, np.random.default_rng([seed, 99]), fail, outliers)
     station.sensor = corrupted
     eq7, eq8, joint, pred, bnd, failed, results = [], [], [], [], [], [], []
     inj_fail, inj_out, flagged = [], [], []
     for r in range(runs):
         if r:
-            sensor.truth = draw_truth(cell, sensor.rng, robots=sensor.truth.robots)
+            sensor.truth = draw_truth(sensor.cell, sensor.rng, robots=sensor.truth.robots)
         result = measure(station, sensor, f"wo-{r}")
         truth = run_truth(cell, sensor.truth)
         c = result.corrections
