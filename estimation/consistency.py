@@ -104,6 +104,29 @@ class Consistency:
     message: str
     action: str = "none"
 
+    def line(self) -> str:
+        """One report line: the message, the scale per kind and what the run did."""
+        kinds = ", ".join(f"{k.kind} {k.scale:.2f}x" + (" (mismatch)" if k.flagged else "")
+                          for k in self.per_kind)
+        done = {"inflate": f"; covariances inflated by {self.scale:.2f}^2",
+                "refuse": "; run refused: every table row rejected"}.get(self.action, "")
+        return f"{self.message}" + (f"; per kind: {kinds}" if kinds else "") + done
+
+    def summary(self) -> dict:
+        """JSON-ready dict (docs/run-json.md ``estimate.consistency``); NaN as None."""
+        def num(x: float) -> float | None:
+            return float(x) if np.isfinite(x) else None
+        return {
+            "flagged": self.flagged, "message": self.message, "action": self.action,
+            "scale": num(self.scale), "nis": num(self.nis), "dof": self.dof,
+            "p_value": num(self.p_value), "p_threshold": self.p_threshold,
+            "outliers": self.outliers, "measured": self.measured,
+            "per_kind": {k.kind: {"scale": num(k.scale), "nis": num(k.nis), "dof": k.dof,
+                                  "p_value": num(k.p_value), "points": k.points,
+                                  "outliers": k.outliers, "flagged": k.flagged}
+                         for k in self.per_kind},
+        }
+
 
 def prior_cost(est: Estimate) -> float:
     """Whitened prior rows at the estimate: placement ``|theta / sigma|^2`` plus the OU chain

@@ -59,6 +59,7 @@ class StationArchive:
             result.corrections, training_id=training_id, cell_id=self.cell_id,
             settings={"source": "robot interface"},
             results={PIPELINE: outcome_result(result.estimate, result.tables,
-                                              previous_run=self.previous_run)}))
+                                              previous_run=self.previous_run,
+                                              consistency=result.consistency)}))
         self.previous_run = run_id
         return run_id

@@ -16,7 +16,9 @@ of the run (:data:`PIPELINE`), ``recomputed.<label>`` for a batch recomputation
   ``frame``, ``vendor``, ``solve_time``, ``poses`` (whether ``T_frame_tcp`` is set) and per
   row ``names``, ``index``, ``status``, ``limit`` (strings live in the attributes);
 * attribute ``previous_run``: the run whose tables were the ``on_reject_last`` of this
-  run's (``None``: none), so that a recomputation holds rows exactly as production did.
+  run's (``None``: none), so that a recomputation holds rows exactly as production did;
+* attribute ``consistency``: whether the run's residuals fit the noise model, with the
+  scale, p-value and per feature kind (:mod:`estimation.consistency`; ``None``: unchecked).
 
 The estimate's problem is the run's input, not a result: :func:`read_outcome` takes it
 (rebuild it with :func:`pathcorr.correction.pipeline.estimation_problem`); its chain is rebuilt from it.
@@ -31,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from estimation import Estimate, EstimationProblem
+from estimation.consistency import Consistency
 from estimation.marginals import JointBlocks
 from estimation.prior import build_chain
 from pathcorr.archive.records import Result, software_versions
@@ -44,6 +47,8 @@ RECOMPUTED = "recomputed."
 """Prefix of the result names of recomputations: ``recomputed.<label>``."""
 PREVIOUS_RUN = "previous_run"
 """Result attribute: id of the run whose tables this run's ``last_good`` rows were held from."""
+CONSISTENCY = "consistency"
+"""Result attribute: the run's consistency check (:meth:`estimation.consistency.Consistency.summary`)."""
 
 ESTIMATE_ARRAYS = ("T", "theta", "T_cov", "linearisation_point", "corrections", "cov", "deviations",
                    "outlier", "whitened_residual", "weights")
@@ -100,11 +105,13 @@ def _tables_node(tables: Mapping[str, CorrectionTable]) -> tuple[dict[str, np.nd
 
 def outcome_result(estimate: Estimate, tables: Mapping[str, CorrectionTable], *,
                    eq7: np.ndarray | None = None, eq8: np.ndarray | None = None,
-                   previous_run: str | None = None, attrs: Mapping[str, Any] | None = None) -> Result:
+                   previous_run: str | None = None, attrs: Mapping[str, Any] | None = None,
+                   consistency: Consistency | None = None) -> Result:
     """The :data:`Result` of a run's estimate and tables (module docstring for the layout).
 
     ``attrs`` (plain JSON: the settings that made it) are stored beside ``software`` (the
-    writer's versions) and ``previous_run``.
+    writer's versions) and ``previous_run``; ``consistency`` (the run's check) as the
+    attribute ``consistency`` (:meth:`Consistency.summary`, None without a check).
     """
     arrays, est_attrs = _estimate_node(estimate)
     table_arrays, table_meta = _tables_node(tables)
@@ -113,7 +120,8 @@ def outcome_result(estimate: Estimate, tables: Mapping[str, CorrectionTable], *,
         if value is not None:
             arrays[name] = np.asarray(value)
     meta = {"software": software_versions(), **(attrs or {}), "estimate": est_attrs,
-            "tables": table_meta, PREVIOUS_RUN: previous_run}
+            "tables": table_meta, PREVIOUS_RUN: previous_run,
+            CONSISTENCY: consistency.summary() if consistency is not None else None}
     return Result(arrays, jsonable(meta, "outcome attributes"))
 
 

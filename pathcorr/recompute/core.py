@@ -35,10 +35,18 @@ from estimation import (
     EstimationSettings,
     estimate,
 )
+from estimation.consistency import Consistency
 from pathcorr.archive.results import RECOMPUTED, Result, table_corrections
 from pathcorr.cell.model import Cell
 from pathcorr.cell.schema import Table
-from pathcorr.correction.pipeline import Features, PointCorrections, PriorCache, estimation_problem
+from pathcorr.correction.pipeline import (
+    Features,
+    PointCorrections,
+    PriorCache,
+    checked,
+    estimation_problem,
+    refused,
+)
 from pathcorr.correction.point_noise import correction_covariances
 from pathcorr.correction.pointwise import CorrectionModel, apply
 from pathcorr.correction.training import PointTraining
@@ -160,19 +168,23 @@ class Recomputed:
     corrections: PointCorrections
     estimate: Estimate
     tables: dict[str, CorrectionTable]
+    consistency: Consistency | None = None
 
 
 def recompute_run(ctx: Context, settings: EstimationSettings, features: Features,
                   robot_offset: np.ndarray) -> Recomputed:
     """Eq. 7/8, the joint estimate (with ``settings``) and the tables of one run from its
     archived features and robot offsets ``x - x0`` (N, 6); the tables are planned without a
-    previous run's (see :func:`hold`)."""
+    previous run's (see :func:`hold`). The cell's consistency check and its ``on_mismatch``
+    apply as in production (:func:`pathcorr.correction.pipeline.checked`)."""
     s = features.values
     corrections = PointCorrections(features, robot_offset, apply(ctx.model, s),
                                    apply(ctx.model, s, robot_offset), ctx.R_wobj_train)
     problem = estimation_problem(ctx.cell, corrections, ctx.cov)
-    est = estimate(problem, settings, prior=ctx.prior(problem))
-    return Recomputed(corrections, est, distribute(ctx.plan, est) if ctx.plan is not None else {})
+    est, consistency = checked(ctx.cell, estimate(problem, settings, prior=ctx.prior(problem)))
+    tables = distribute(ctx.plan, est) if ctx.plan is not None else {}
+    return Recomputed(corrections, est, refused(tables) if consistency.action == "refuse" else tables,
+                      consistency)
 
 
 def hold(table: CorrectionTable, last: CorrectionTable | None) -> CorrectionTable:

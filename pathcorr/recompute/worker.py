@@ -247,7 +247,7 @@ def _write(job: Job, d: _Done, new: Recomputed, previous: str | None) -> None:
     if job.out is None:
         add_result(_archive(job.archive, writable=True), d.run_id, job.name, outcome_result(
             new.estimate, new.tables, eq7=new.corrections.eq7, eq8=new.corrections.eq8,
-            previous_run=previous, attrs=attrs))
+            previous_run=previous, attrs=attrs, consistency=new.consistency))
         return
     a, at = d.node.arrays, d.node.attrs
     write_run(_archive(job.out, writable=True), RunRecord(
@@ -255,7 +255,8 @@ def _write(job: Job, d: _Done, new: Recomputed, previous: str | None) -> None:
         a["trigger_time"], at["motion_time"], None, new.corrections,
         training_id=job.out_ids[training_id], cell_id=job.out_ids[at["cell_id"]],
         settings={**at["settings"], **attrs},
-        results={PIPELINE: outcome_result(new.estimate, new.tables, previous_run=previous, attrs=attrs)}))
+        results={PIPELINE: outcome_result(new.estimate, new.tables, previous_run=previous, attrs=attrs,
+                                          consistency=new.consistency)}))
 
 
 def write_batch(job: Job, batch: tuple[tuple[_Done, ...], Timings],

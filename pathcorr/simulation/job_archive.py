@@ -37,6 +37,7 @@ def archive_job(archive: ArchiveStore, result: JobResult, cell_text: str, time: 
         cell, result.trainings, time, cell_id, settings=settings))
     write_run(archive, RunRecord.from_raw(run_id, time, workobject_id, cell, result.raw, result.corrections,
                                           training_id=training_id, cell_id=cell_id, settings=settings,
-                                          results={PIPELINE: outcome_result(result.run.estimate,
-                                                                            result.run.tables)}))
+                                          results={PIPELINE: outcome_result(
+                                              result.run.estimate, result.run.tables,
+                                              consistency=result.run.consistency)}))
     return cell_id, training_id

@@ -62,6 +62,7 @@ def summary_table(result: JobResult) -> str:
         f"joint estimate: predicted RMS {result.joint_predicted_rms * 1e3:.3f} mm "
         f"(observed {result.scores()['joint'].rms_translation * 1e3:.3f} mm), "
         f"{int(est.outlier.sum())} outliers, {est.iterations} iterations",
+        *([f"consistency: {result.run.consistency.line()}"] if result.run.consistency else []),
         "work-object pose correction: " + _trained(est.theta, ("x", "y", "z", "rx", "ry", "rz"))
         + " [mm|deg] +- " + _trained(np.sqrt(np.diag(est.T_cov)), ("x", "y", "z", "rx", "ry", "rz")),
     ])
@@ -187,6 +188,7 @@ def run_json(result: JobResult) -> dict:
             "iterations": est.iterations, "converged": bool(est.converged),
             "outliers": [p.name for p, o in zip(points_of(result), est.outlier, strict=True) if o],
             "predicted_rms_mm": result.joint_predicted_rms * 1e3,
+            "consistency": result.run.consistency.summary() if result.run.consistency else None,
         },
         "robots": robots,
     }
