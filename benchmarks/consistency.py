@@ -12,7 +12,9 @@ nominal cell):
   the TCP's y axis, across the seam; ``--axis`` to choose) in the world, not in the model.
 
 Prints per case the flag rate, the mean residual scale and the mean scale per feature
-kind, and the ratio of each case's mean scale to the nominal one (the baseline).
+kind, and the ratio of each case's mean scale to the nominal one (the baseline); then what
+any check of one run could detect at all (:func:`detectability`: dense linear-Gaussian
+model of one run of the cell, the same false-alarm rate).
 """
 
 from __future__ import annotations
@@ -21,17 +23,71 @@ import argparse
 from dataclasses import replace
 
 import numpy as np
+from scipy import stats
+from scipy.linalg import block_diag
 
+from estimation.bound import dense_information
+from estimation.model import pose_correction_jacobian, whitening
 from pathcorr.cell.loader import load_cell
 from pathcorr.cell.model import Cell
+from pathcorr.correction.point_noise import correction_covariances
+from pathcorr.simulation.controller import measure, train_station
 from pathcorr.simulation.mismatch import NoisierFeatures, tcp_moved
 from pathcorr.simulation.montecarlo import monte_carlo
+from pathcorr.simulation.sensor_source import SimulatedSensor
 
 
 def run_case(cell: Cell, runs: int, seed: int, **world: object) -> list:
     """The :class:`estimation.consistency.Consistency` of every run of one case."""
     mc = monte_carlo(cell, runs, seed=seed, with_bound=False, keep=lambda r, t: r.consistency, **world)
     return mc.results
+
+
+def _weighted_chi2(weights: np.ndarray, rng: np.random.Generator, draws: int = 20000) -> np.ndarray:
+    return (rng.chisquare(1, (draws, weights.size)) * weights).sum(axis=1)
+
+
+def detectability(cell: Cell, seed: int, p: float, factor: float, offset: np.ndarray) -> dict[str, float]:
+    """What one run's data allows, linear-Gaussian and dense, for one run's problem: the
+    detection probability at false-alarm rate ``p`` of ``factor`` x the feature noise by
+    the innovation statistic ``z^T S0^-1 z`` and by the best test there is (Neyman-Pearson
+    likelihood ratio of the two covariances), and the noncentrality of the TCP ``offset``
+    (3,) m with the power of the innovation statistic and of the best test for that shift."""
+    sensor = SimulatedSensor(cell, seed)
+    station = train_station(cell, sensor)
+    problem = measure(station, sensor, "detectability").estimate.problem
+    trainings = tuple(station.trainings)
+    rest = correction_covariances(cell, trainings, np.zeros_like(station.feature_noise))
+    info, _ = dense_information(problem, np.zeros(6))
+    w = whitening(problem)
+    C = pose_correction_jacobian(np.zeros(6), problem.p_wobj)
+    H, N1, delta = [], [], []
+    for m, i in enumerate(w.index):
+        k, dofs = w.rows[m], np.flatnonzero(problem.measured[i])
+        row = np.zeros((k, info.shape[0]))
+        row[:, :6], row[:, 6 + 6 * i:12 + 6 * i] = w.W[m, :k] @ C[i], w.W[m, :k]
+        H.append(row)
+        L_inv = w.W_own[m, :k][:, dofs]
+        own, other = problem.cov[i][np.ix_(dofs, dofs)], rest[i][np.ix_(dofs, dofs)]
+        N1.append(L_inv @ (other + factor**2 * (own - other)) @ L_inv.T)
+        point = cell.measurement.points[i]
+        shift = np.r_[point.R_wobj_train.T @ point.T_wobj_tcp[:3, :3] @ offset, np.zeros(3)]
+        delta.append(w.W_own[m, :k] @ shift)
+    H, N1, delta = np.vstack(H), block_diag(*N1), np.concatenate(delta)
+    m = H.shape[0]
+    prior = H @ np.linalg.inv(info - H.T @ H) @ H.T
+    S0, S1 = prior + np.eye(m), prior + N1
+    S0_inv = np.linalg.inv(S0)
+    rng = np.random.default_rng(seed)
+    critical = stats.chi2.isf(p, m)
+    innovation = float(np.mean(_weighted_chi2(np.linalg.eigvals(S0_inv @ S1).real, rng) > critical))
+    A = S0_inv - np.linalg.inv(S1)
+    null = _weighted_chi2(np.linalg.eigvals(A @ S0).real, rng, 200000)
+    best = float(np.mean(_weighted_chi2(np.linalg.eigvals(A @ S1).real, rng) > np.quantile(null, 1.0 - p)))
+    lam = float(delta @ S0_inv @ delta)
+    return {"rows": m, "innovation": innovation, "best": best, "noncentrality": lam,
+            "offset innovation": float(stats.ncx2.sf(critical, m, lam)),
+            "offset best": float(stats.norm.sf(stats.norm.isf(p) - np.sqrt(lam)))}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -71,6 +127,13 @@ def main(argv: list[str] | None = None) -> int:
             for kind in kinds)
         flagged = float(np.mean([c.flagged for c in results]))
         print(f"{name:<28} {flagged:>8.1%} {scale:>10.3f} {scale / base:>10.2f}  {per_kind}")
+    d = detectability(cell, args.seed, cell.estimation.consistency_p, 5.0, offset)
+    print(f"\nwhat one run's data allows (dense linear-Gaussian, {d['rows']} measured rows, "
+          f"false-alarm rate {cell.estimation.consistency_p}):")
+    print(f"  feature noise 5x: innovation statistic detects {d['innovation']:.1%}, "
+          f"the best test (likelihood ratio) {d['best']:.1%}")
+    print(f"  TCP offset 0.3 mm: noncentrality {d['noncentrality']:.3f}; innovation statistic "
+          f"{d['offset innovation']:.2%}, best test for this very shift {d['offset best']:.2%}")
     return 0
 
 
