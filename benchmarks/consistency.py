@@ -85,7 +85,9 @@ def detectability(cell: Cell, seed: int, p: float, factor: float, offset: np.nda
     null = _weighted_chi2(np.linalg.eigvals(A @ S0).real, rng, 200000)
     best = float(np.mean(_weighted_chi2(np.linalg.eigvals(A @ S1).real, rng) > np.quantile(null, 1.0 - p)))
     lam = float(delta @ S0_inv @ delta)
-    return {"rows": m, "innovation": innovation, "best": best, "noncentrality": lam,
+    residual_dof = m - float(np.trace(H @ np.linalg.solve(info, H.T)))
+    return {"rows": m, "residual dof": residual_dof, "innovation": innovation, "best": best,
+            "noncentrality": lam,
             "offset innovation": float(stats.ncx2.sf(critical, m, lam)),
             "offset best": float(stats.norm.sf(stats.norm.isf(p) - np.sqrt(lam)))}
 
@@ -130,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     d = detectability(cell, args.seed, cell.estimation.consistency_p, 5.0, offset)
     print(f"\nwhat one run's data allows (dense linear-Gaussian, {d['rows']} measured rows, "
           f"false-alarm rate {cell.estimation.consistency_p}):")
+    print(f"  measurement residuals alone: expected NIS m - tr(H P_post H^T) = {d['residual dof']:.1f}")
     print(f"  feature noise 5x: innovation statistic detects {d['innovation']:.1%}, "
           f"the best test (likelihood ratio) {d['best']:.1%}")
     print(f"  TCP offset 0.3 mm: noncentrality {d['noncentrality']:.3f}; innovation statistic "
