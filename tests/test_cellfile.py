@@ -326,7 +326,7 @@ MALFORMED: list[tuple[str, str, object, str, str]] = [
     ("polyline row", "workobject.features[0].points_mm[1]", [1200.0, 0.0], "",
      "expected 3 numbers, got [1200.0, 0.0]"),
     ("unknown top-level key", "extras", {}, "",
-     "unknown key; valid keys here: cell, interface, programs, robots, sensor, simulation, "
+     "unknown key; valid keys here: cell, estimation, interface, programs, robots, sensor, simulation, "
      "workobject"),
     ("unknown nested key", "robots.weld1.accuracy.repeat_mm", 0.1, "",
      "unknown key; valid keys here: absolute_mm, repeatability_mm"),
@@ -396,6 +396,10 @@ MALFORMED: list[tuple[str, str, object, str, str]] = [
     ("fraction out of range", "sensor.dropout_fraction", 0.95, "",
      "expected a number <= 0.9, got 0.95"),
     ("unknown transport", "interface.transport", "udp", "", "expected one of tcp, serial, got 'udp'"),
+    ("unknown mismatch action", "estimation", {"on_mismatch": "ignore"}, "estimation.on_mismatch",
+     "expected one of flag, inflate, refuse, got 'ignore'"),
+    ("consistency p out of range", "estimation", {"consistency_p": 0.9}, "estimation.consistency_p",
+     "expected a number <= 0.5, got 0.9"),
 ]
 
 
