@@ -5,7 +5,9 @@
 Cases (one training each, then ``--runs`` work objects; the station always models the
 nominal cell):
 
-* ``nominal``: the world is the modelled one (flags are false alarms);
+* ``nominal``: the world is the modelled one (flags are false alarms); also with 10 % of
+  the points gross outliers (a wrong edge, :class:`pathcorr.simulation.montecarlo.CorruptedSensor`)
+  and 5 % failed;
 * ``feature noise 5x``: the simulated sensor's features carry 5x the feature noise the
   station characterises, in training and runs (:class:`pathcorr.simulation.mismatch.NoisierFeatures`);
 * ``TCP offset 0.3 mm``: after training, the measurement robot's TCP moves 0.3 mm (along
@@ -107,13 +109,14 @@ def main(argv: list[str] | None = None) -> int:
     offset[args.axis] = 3e-4
     cases = {
         "nominal": {},
+        "nominal, 10% outliers, 5% failed": {"outliers": 0.1, "fail": 0.05},
         "feature noise 5x": {"wrap": lambda sensor: NoisierFeatures(
             sensor, cell, 5.0, np.random.default_rng([args.seed, 5]))},
         f"TCP offset 0.3 mm (axis {args.axis})": {"run_world": tcp_moved(cell, offset)},
     }
     print(f"cell {cell.name}, {args.runs} runs per case, seed {args.seed}, "
           f"consistency_p {cell.estimation.consistency_p}")
-    header = (f"{'case':<28} {'flagged':>8} {'mean scale':>10} {'vs nominal':>10}  "
+    header = (f"{'case':<34} {'flagged':>8} {'mean scale':>10} {'vs nominal':>10}  "
               "per kind (mean scale, flagged)")
     print(header)
     print("-" * len(header))
@@ -128,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{np.mean([k.flagged for c in results for k in c.per_kind if k.kind == kind]):.0%}"
             for kind in kinds)
         flagged = float(np.mean([c.flagged for c in results]))
-        print(f"{name:<28} {flagged:>8.1%} {scale:>10.3f} {scale / base:>10.2f}  {per_kind}")
+        print(f"{name:<34} {flagged:>8.1%} {scale:>10.3f} {scale / base:>10.2f}  {per_kind}")
     d = detectability(cell, args.seed, cell.estimation.consistency_p, 5.0, offset)
     print(f"\nwhat one run's data allows (dense linear-Gaussian, {d['rows']} measured rows, "
           f"false-alarm rate {cell.estimation.consistency_p}):")

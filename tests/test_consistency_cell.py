@@ -55,6 +55,14 @@ def test_default_cell_runs_fit_their_noise_model(cell):
     assert 0.8 < np.mean([r.consistency.scale for r in results]) < 1.2
 
 
+def test_gross_outliers_do_not_fail_a_good_run(cell):
+    mc = monte_carlo(cell, 4, seed=6, with_bound=False, keep=lambda r, t: r.consistency,
+                     outliers=0.1, fail=0.05)
+    for c, injected, flagged in zip(mc.results, mc.injected_outliers, mc.flagged, strict=True):
+        assert not c.flagged, c.message
+        assert c.outliers == flagged.sum() >= injected.sum() - 1
+
+
 def test_on_mismatch_flag_inflate_refuse(cell):
     """One grossly inconsistent world (20x feature noise), the same run under each setting."""
     runs = {}
