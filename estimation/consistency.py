@@ -104,11 +104,18 @@ class Consistency:
     message: str
     action: str = "none"
 
+    @property
+    def inflation(self) -> float:
+        """Covariance factor of ``on_mismatch = "inflate"``: the square of the largest residual
+        scale, of the run or of a flagged kind (conservative for the others), at least 1."""
+        scales = [self.scale, *(k.scale for k in self.per_kind if k.flagged)]
+        return max([1.0, *(s for s in scales if np.isfinite(s))]) ** 2
+
     def line(self) -> str:
         """One report line: the message, the scale per kind and what the run did."""
         kinds = ", ".join(f"{k.kind} {k.scale:.2f}x" + (" (mismatch)" if k.flagged else "")
                           for k in self.per_kind)
-        done = {"inflate": f"; covariances inflated by {self.scale:.2f}^2",
+        done = {"inflate": f"; covariances inflated by {np.sqrt(self.inflation):.2f}^2",
                 "refuse": "; run refused: every table row rejected"}.get(self.action, "")
         return f"{self.message}" + (f"; per kind: {kinds}" if kinds else "") + done
 
@@ -120,7 +127,7 @@ class Consistency:
             "flagged": self.flagged, "message": self.message, "action": self.action,
             "scale": num(self.scale), "nis": num(self.nis), "dof": self.dof,
             "p_value": num(self.p_value), "p_threshold": self.p_threshold,
-            "outliers": self.outliers, "measured": self.measured,
+            "outliers": self.outliers, "measured": self.measured, "inflation": self.inflation,
             "per_kind": {k.kind: {"scale": num(k.scale), "nis": num(k.nis), "dof": k.dof,
                                   "p_value": num(k.p_value), "points": k.points,
                                   "outliers": k.outliers, "flagged": k.flagged}

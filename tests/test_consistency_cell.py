@@ -75,7 +75,9 @@ def test_on_mismatch_flag_inflate_refuse(cell):
     scale = flag.consistency.scale
     assert scale > 1.2 and inflate.consistency.scale == pytest.approx(scale)
     np.testing.assert_allclose(inflate.estimate.corrections, flag.estimate.corrections)
-    np.testing.assert_allclose(inflate.estimate.cov, scale**2 * flag.estimate.cov, rtol=1e-9)
+    assert flag.consistency.inflation >= scale**2
+    factor = flag.consistency.inflation
+    np.testing.assert_allclose(inflate.estimate.cov, factor * flag.estimate.cov, rtol=1e-9)
     assert inflate.consistency.action == "inflate" and "inflated" in inflate.consistency.line()
     for p, t in inflate.tables.items():  # the planner's 1-sigma grows with the covariance:
         before = flag.tables[p].rows  # or the row leaves the robot's tolerance

@@ -201,12 +201,12 @@ def refused(tables: dict) -> dict:
 def checked(cell: Cell, est: Estimate) -> tuple[Estimate, Consistency]:
     """The run-level consistency check of ``est`` with the cell's ``[estimation]`` settings,
     and the estimate the tables use: under ``on_mismatch = "inflate"`` a flagged run's
-    covariances times ``scale^2`` (when the scale exceeds 1)."""
+    covariances times :attr:`Consistency.inflation` (the largest flagged scale squared)."""
     config = cell.estimation
     result = check(est, section_kinds(cell), config.consistency_p)
     action = config.on_mismatch if result.flagged else "none"
-    if action == "inflate" and result.scale > 1.0:
-        est = inflated(est, result.scale**2)
+    if action == "inflate" and result.inflation > 1.0:
+        est = inflated(est, result.inflation)
     return est, replace(result, action=action)
 
 
