@@ -16,20 +16,25 @@ nominal cell):
 Prints per case the flag rate, the mean residual scale and the mean scale per feature
 kind, and the ratio of each case's mean scale to the nominal one (the baseline); then what
 any check of one run could detect at all (:func:`detectability`: dense linear-Gaussian
-model of one run of the cell, the same false-alarm rate).
+model of one run of the cell, the same false-alarm rate), and the check's time against the
+estimate's at N = 500.
 """
 
 from __future__ import annotations
 
 import argparse
+import time
 from dataclasses import replace
 
 import numpy as np
 from scipy import stats
 from scipy.linalg import block_diag
 
+from estimation import estimate, prepare_prior
 from estimation.bound import dense_information
+from estimation.consistency import check
 from estimation.model import pose_correction_jacobian, whitening
+from estimation.synthetic import make_layout, sample
 from pathcorr.cell.loader import load_cell
 from pathcorr.cell.model import Cell
 from pathcorr.correction.point_noise import correction_covariances
@@ -94,6 +99,24 @@ def detectability(cell: Cell, seed: int, p: float, factor: float, offset: np.nda
             "offset best": float(stats.norm.sf(stats.norm.isf(p) - np.sqrt(lam)))}
 
 
+def timing(n_points: int = 500, repeats: int = 20) -> tuple[float, float]:
+    """Median wall time (s) of :func:`estimation.consistency.check` and of the estimate it
+    checks, synthetic run of ``n_points`` with a prepared prior (as the pipeline has)."""
+    problem, _ = sample(np.random.default_rng(0), make_layout(n_points, rotations=True,
+                                                              training_frames=True))
+    prior = prepare_prior(problem)
+    est, rows = estimate(problem, prior=prior), prior.whitening(problem)
+    checks, estimates = [], []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        check(est, rows=rows)
+        checks.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        estimate(problem, prior=prior)
+        estimates.append(time.perf_counter() - t)
+    return float(np.median(checks)), float(np.median(estimates))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=200)
@@ -140,6 +163,9 @@ def main(argv: list[str] | None = None) -> int:
           f"the best test (likelihood ratio) {d['best']:.1%}")
     print(f"  TCP offset 0.3 mm: noncentrality {d['noncentrality']:.3f}; innovation statistic "
           f"{d['offset innovation']:.2%}, best test for this very shift {d['offset best']:.2%}")
+    t_check, t_estimate = timing()
+    print(f"\ntime at N = 500 (synthetic, prepared prior, median of 20): check {t_check * 1e3:.2f} ms, "
+          f"the estimate {t_estimate * 1e3:.1f} ms (ratio {t_check / t_estimate:.3f})")
     return 0
 
 

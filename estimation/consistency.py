@@ -40,13 +40,13 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from pathcorr.errors import EstimationError
 
 from .estimate import OUTLIER_WEIGHT, Estimate
 from .marginals import JointBlocks
-from .model import whiten_measurements
+from .model import Whitening, whiten_measurements
 
 ON_MISMATCH: tuple[str, ...] = ("flag", "inflate", "refuse")
 """What a run flagged as inconsistent does: report only, inflate its covariances by
@@ -153,7 +153,12 @@ def _p_text(p: float) -> str:
     return f"{p:.2g}" if p >= 1e-300 else "< 1e-300"
 
 
-def check(est: Estimate, kinds: np.ndarray | None = None, p_threshold: float = 1e-3) -> Consistency:
+def _chi2_sf(x: float, dof: int) -> float:
+    return float(special.chdtrc(dof, x)) if dof else 1.0
+
+
+def check(est: Estimate, kinds: np.ndarray | None = None, p_threshold: float = 1e-3,
+          rows: Whitening | None = None) -> Consistency:
     """The consistency of one joint estimate (see the module docstring).
 
     Args:
@@ -161,6 +166,8 @@ def check(est: Estimate, kinds: np.ndarray | None = None, p_threshold: float = 1
         kinds: (N,) str, the feature kind of each point (the cell's section kinds); None
             groups by feature index.
         p_threshold: in (0, 1): flag the run when its p-value is below it.
+        rows: the whitening rows of ``est.problem`` if at hand
+            (:meth:`estimation.PriorGraph.whitening`); made here otherwise.
     """
     if not 0.0 < p_threshold < 1.0:
         raise EstimationError(f"consistency p_threshold: must be in (0, 1), got {p_threshold!r}")
@@ -169,14 +176,16 @@ def check(est: Estimate, kinds: np.ndarray | None = None, p_threshold: float = 1
     kinds = problem.feature.astype(str) if kinds is None else np.asarray(kinds, dtype=str)
     if kinds.shape != (n,):
         raise EstimationError(f"consistency kinds: expected ({n},) one per point, got {kinds.shape}")
-    meas = whiten_measurements(problem)
+    if rows is not None and not rows.fits(problem):
+        raise EstimationError("consistency rows: made for another noise model than the estimate's problem")
+    meas = whiten_measurements(problem, rows)
     idx = meas.index
     residual = np.einsum("mij,mj->mi", meas.W, est.corrections[idx]) - meas.z
     out = est.outlier[idx] | (est.weights[idx] <= 2.0 * OUTLIER_WEIGHT)
     kept = ~out
     dof = int(meas.rows[kept].sum())
     nis = float(np.sum(residual[kept] ** 2)) + prior_cost(est)
-    p_value = float(stats.chi2.sf(nis, dof)) if dof else 1.0
+    p_value = _chi2_sf(nis, dof)
     scale = float(np.sqrt(nis / dof)) if dof else float("nan")
     names = sorted(set(kinds[idx].tolist()))
     per_kind = []
@@ -185,7 +194,7 @@ def check(est: Estimate, kinds: np.ndarray | None = None, p_threshold: float = 1
         sel = kinds[idx] == kind
         k_dof = int(meas.rows[sel & kept].sum())
         k_nis = float(loo[sel & kept].sum())
-        k_p = float(stats.chi2.sf(k_nis, k_dof)) if k_dof else 1.0
+        k_p = _chi2_sf(k_nis, k_dof)
         per_kind.append(KindConsistency(
             kind=kind, nis=k_nis, dof=k_dof, scale=float(np.sqrt(k_nis / k_dof)) if k_dof else float("nan"),
             p_value=k_p, points=int(np.sum(sel & kept)), outliers=int(np.sum(sel & out)),

@@ -198,12 +198,14 @@ def refused(tables: dict) -> dict:
             for name, t in tables.items()}
 
 
-def checked(cell: Cell, est: Estimate) -> tuple[Estimate, Consistency]:
-    """The run-level consistency check of ``est`` with the cell's ``[estimation]`` settings,
+def checked(cell: Cell, est: Estimate, prior: PriorGraph | None = None) -> tuple[Estimate, Consistency]:
+    """The run-level consistency check of ``est`` with the cell's ``[estimation]`` settings
+    (``prior``: the estimate's program-only graph, whose whitening rows it reuses),
     and the estimate the tables use: under ``on_mismatch = "inflate"`` a flagged run's
     covariances times :attr:`Consistency.inflation` (the largest flagged scale squared)."""
     config = cell.estimation
-    result = check(est, section_kinds(cell), config.consistency_p)
+    rows = prior.whitening(est.problem) if prior is not None else None
+    result = check(est, section_kinds(cell), config.consistency_p, rows)
     action = config.on_mismatch if result.flagged else "none"
     if action == "inflate" and result.inflation > 1.0:
         est = inflated(est, result.inflation)
@@ -236,7 +238,7 @@ def process_run(
     corrections = correct_features(cell, model, features, T_wobj_tcp_reported)
     problem = estimation_problem(cell, corrections, cov)
     prior = prior_for(problem) if prior_for is not None else None
-    est, consistency = checked(cell, estimate(problem, settings or EstimationSettings(), prior=prior))
+    est, consistency = checked(cell, estimate(problem, settings or EstimationSettings(), prior=prior), prior)
     tables = distribute(est) if distribute is not None else {}
     if consistency.action == "refuse":
         tables = refused(tables)

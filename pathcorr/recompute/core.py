@@ -181,7 +181,8 @@ def recompute_run(ctx: Context, settings: EstimationSettings, features: Features
     corrections = PointCorrections(features, robot_offset, apply(ctx.model, s),
                                    apply(ctx.model, s, robot_offset), ctx.R_wobj_train)
     problem = estimation_problem(ctx.cell, corrections, ctx.cov)
-    est, consistency = checked(ctx.cell, estimate(problem, settings, prior=ctx.prior(problem)))
+    prior = ctx.prior(problem)
+    est, consistency = checked(ctx.cell, estimate(problem, settings, prior=prior), prior)
     tables = distribute(ctx.plan, est) if ctx.plan is not None else {}
     return Recomputed(corrections, est, refused(tables) if consistency.action == "refuse" else tables,
                       consistency)
