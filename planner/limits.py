@@ -32,7 +32,9 @@ import numpy as np
 from pathcorr.cell.model import Limits
 from pathcorr.errors import PlanningError
 
-from .segment_qp import SegmentSolvers, bucket_size, idle
+from .limits_input import check_distance, check_limits, check_shapes, invalid_points
+from .segment_qp import Answer, SegmentSolvers, bucket_size, idle
+from .segment_rescue import FEASIBILITY
 from .segments import (
     Segment,
     anchors,
@@ -87,6 +89,11 @@ class LimitsResult:
             ``correction`` is the estimate; they must be rejected).
         solves: number of QP solves.
         solve_time: s.
+        retried: segment problems that needed more than one solve (:class:`Answer`).
+        invalid: (n,) bool, points whose estimate is not a correction with a covariance
+            (non-finite, or a covariance that is not symmetric positive semi-definite):
+            failed too, and left out of the rate coupling.
+        notes: one line per invalid point and per segment problem no solve answered.
     """
 
     correction: np.ndarray
@@ -94,6 +101,9 @@ class LimitsResult:
     failed: np.ndarray
     solves: int
     solve_time: float
+    retried: int = 0
+    invalid: np.ndarray | None = None
+    notes: tuple[str, ...] = ()
 
 
 class LimitsProblem:
@@ -104,10 +114,13 @@ class LimitsProblem:
     """
 
     def __init__(self, limits: Limits, distance: np.ndarray, solvers: SegmentSolvers) -> None:
-        """Hold the program's limits (m, rad) and rate bounds ``limits.rate * distance`` (m)."""
+        """Hold the program's limits (m, rad) and rate bounds ``limits.rate * distance`` (m);
+        :class:`PlanningError` for limits or distances that cannot be solved for
+        (:mod:`planner.limits_input`)."""
+        check_limits(limits)
         self.limits = limits
         self.scale = scale_of(limits)
-        self.rate_bound = limits.rate * np.asarray(distance, dtype=float)
+        self.rate_bound = limits.rate * check_distance(distance)
         self.box = np.minimum(limits.dof / self.scale, 1.0)
         self.solvers = solvers
 
@@ -124,22 +137,30 @@ class LimitsProblem:
         segments keep their estimate exactly.
         """
         start = time.perf_counter()
+        check_shapes(self.n, c, cov, linked)
+        invalid, notes = invalid_points(c, cov, self.scale, FLOOR)
+        linked = np.asarray(linked, dtype=bool)
+        x = np.array(c, dtype=float, copy=True)
+        if invalid.any():  # left out: no segment, no coupling; failed, keeping the estimate
+            linked = linked & ~invalid[:-1] & ~invalid[1:]
+            c = np.where(invalid[:, None], 0.0, c)
+            cov = np.where(invalid[:, None, None], np.eye(6), cov)
         segs = find_segments(point_violations(c, self.limits),
                              rate_violations(c, self.rate_bound, linked), linked)
-        x = c.copy()
-        failed = np.zeros(self.n, dtype=bool)
+        failed = invalid.copy()
         if not segs:
-            return LimitsResult(x, (), failed, 0, time.perf_counter() - start)
+            return LimitsResult(x, (), failed, 0, time.perf_counter() - start, 0, invalid, tuple(notes))
         first, last = chain_bounds(linked)
         pending = make_reachable(segs, c, self.rate_bound, linked)
         final: dict[Segment, np.ndarray | None] = {}
         solves = 0
+        log: list[tuple[list[Segment], Answer]] = []
         while pending:
             solves += 1
             if solves > 2 * self.n.bit_length() + 2:
                 raise PlanningError("limits: segments did not settle (anchors still active)")
             regrown = []
-            for seg, u in zip(pending, self._solve_packed(pending, c, cov, linked), strict=True):
+            for seg, u in zip(pending, self._solve_packed(pending, c, cov, linked, log), strict=True):
                 left, right = (False, False) if u is None else self._active_anchors(seg, u, c, linked)
                 if left or right:
                     size = seg[1] - seg[0]
@@ -154,7 +175,12 @@ class LimitsProblem:
                 failed[a:b] = True
             else:
                 x[a:b] = u * self.scale
-        return LimitsResult(x, tuple(sorted(final)), failed, solves, time.perf_counter() - start)
+        for group, answer in log:
+            if answer.u is None:
+                notes.append(f"points {', '.join(f'{a}..{b - 1}' for a, b in group)}: no solve answered "
+                             f"within {FEASIBILITY:g} limit units ({'; '.join(answer.attempts)})")
+        return LimitsResult(x, tuple(sorted(final)), failed, solves, time.perf_counter() - start,
+                            sum(answer.retried for _, answer in log), invalid, tuple(notes))
 
     def _active_anchors(self, seg: Segment, u: np.ndarray, c: np.ndarray,
                         linked: np.ndarray) -> tuple[bool, bool]:
@@ -170,22 +196,23 @@ class LimitsProblem:
 
         return active(before, u[0], seg[0] - 1), active(after, u[-1], seg[1] - 1)
 
-    def _solve_packed(self, segs: list[Segment], c: np.ndarray, cov: np.ndarray,
-                      linked: np.ndarray) -> list[np.ndarray | None]:
+    def _solve_packed(self, segs: list[Segment], c: np.ndarray, cov: np.ndarray, linked: np.ndarray,
+                      log: list | None = None) -> list[np.ndarray | None]:
         """Solve the segments, packed into problems of up to :data:`PACK` points (a longer
         segment gets a problem of its own); their solutions in limit units."""
         out: list[np.ndarray | None] = []
         group: list[Segment] = []
         for seg in segs:
             if group and sum(b - a for a, b in group) + seg[1] - seg[0] > PACK:
-                out += self._solve_group(group, c, cov, linked)
+                out += self._solve_group(group, c, cov, linked, log)
                 group = []
             group.append(seg)
-        return out + self._solve_group(group, c, cov, linked)
+        return out + self._solve_group(group, c, cov, linked, log)
 
-    def _solve_group(self, segs: list[Segment], c: np.ndarray, cov: np.ndarray,
-                     linked: np.ndarray) -> list[np.ndarray | None]:
-        """Solve independent segments together in one problem of a compiled size."""
+    def _solve_group(self, segs: list[Segment], c: np.ndarray, cov: np.ndarray, linked: np.ndarray,
+                     log: list | None = None) -> list[np.ndarray | None]:
+        """Solve independent segments together in one problem of a compiled size; the
+        :class:`Answer` is appended to ``log`` with the segments."""
         data = idle(bucket_size(sum(b - a for a, b in segs)))
         s = self.scale
         slots = []
@@ -205,8 +232,10 @@ class LimitsProblem:
                 data.a_next[sl.stop - 1] = c[after, :3] / s[0]
                 data.b_next[sl.stop - 1] = self.rate_bound[b - 1] / s[0]
             k += b - a
-        u = self.solvers.solve(data)
-        return [None if u is None else u[sl] for sl in slots]
+        answer = self.solvers.answer(data)
+        if log is not None:
+            log.append((segs, answer))
+        return [None if answer.u is None else answer.u[sl] for sl in slots]
 
 
 def binding(x: np.ndarray, limits: Limits, moved: np.ndarray) -> list[str]:

@@ -32,6 +32,8 @@ import scipy.sparse as sp
 
 from pathcorr.errors import PlanningError, unknown_choice
 
+from .segment_rescue import FEASIBILITY, POLISHABLE, excess, objective, polish, solve_chained, solve_rescaled
+
 TOLERANCE = 1e-10
 """Clarabel's gap and feasibility tolerances (both backends): at the default 1e-8 the
 solution along the metric's weakest directions is only good to ~1e-4 limit units."""
@@ -41,6 +43,8 @@ stalls short of :data:`TOLERANCE` is still accepted at Clarabel's usual accuracy
 _SETTINGS = {"tol_gap_abs": TOLERANCE, "tol_gap_rel": TOLERANCE, "tol_feas": TOLERANCE,
              "reduced_tol_gap_abs": REDUCED_TOLERANCE, "reduced_tol_gap_rel": REDUCED_TOLERANCE,
              "reduced_tol_feas": REDUCED_TOLERANCE}
+SOLVED, ALMOST = "Solved", "AlmostSolved"
+"""The statuses of an answer (Clarabel's names; cvxpy's optimal and optimal_inaccurate)."""
 BACKENDS = ("cvxpy", "clarabel")
 """Ways to solve a segment QP: cvxpy + Clarabel (compiled with parameters) or Clarabel's
 own Python API on scipy.sparse matrices (the floor)."""
@@ -117,7 +121,8 @@ class _CvxpyQP:
         if not self.problem.is_dpp():
             raise PlanningError("segment QP is not DPP: it would be recompiled on every solve")
 
-    def solve(self, data: Packed) -> np.ndarray | None:
+    def solve(self, data: Packed) -> tuple[np.ndarray | None, str]:
+        """Solution ``u`` (m, 6) (``None`` if there is none) and the solver's status."""
         for k in range(6):
             self.G[k].value = data.G[:, :, k]
         self.c.value = data.c
@@ -126,14 +131,16 @@ class _CvxpyQP:
         self.a_prev.value, self.b_prev.value = data.a_prev, data.b_prev
         self.a_next.value, self.b_next.value = data.a_next, data.b_next
         try:
-            with warnings.catch_warnings():  # "almost solved" is accepted (REDUCED_TOLERANCE)
+            with warnings.catch_warnings():  # an inaccurate answer is judged by its status and check
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
                 self.problem.solve(solver=cp.CLARABEL, canon_backend=cp.COO_CANON_BACKEND, **_SETTINGS)
-        except cp.SolverError:
-            return None
-        if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-            return None
-        return np.array(self.d.value) + data.c
+        except cp.SolverError as exc:
+            return None, f"solver error ({str(exc).splitlines()[0]})"
+        status = self.problem.status
+        status = {cp.OPTIMAL: SOLVED, cp.OPTIMAL_INACCURATE: ALMOST}.get(status, status)
+        if self.d.value is None or status not in (SOLVED, ALMOST):
+            return None, status
+        return np.array(self.d.value) + data.c, status
 
 
 def _socs(m: int) -> tuple[sp.csc_matrix, list]:
@@ -200,7 +207,8 @@ class _ClarabelQP:
             cones(d.rate, zero[1:]),
             cones(d.b_prev, d.a_prev), cones(d.b_next, d.a_next)])
 
-    def solve(self, data: Packed) -> np.ndarray | None:
+    def solve(self, data: Packed) -> tuple[np.ndarray | None, str]:
+        """Solution ``u`` (m, 6) (``None`` if there is none) and the solver's status."""
         W = np.einsum("nki,nkj->nij", data.G, data.G)
         P_values = 2.0 * W[:, self._i, self._j].ravel()[self._perm]
         q = np.zeros(6 * self.m)
@@ -214,9 +222,28 @@ class _ClarabelQP:
         else:
             self.solver.update(P=P_values, q=q, b=b)
         solution = self.solver.solve()
-        if str(solution.status) not in ("Solved", "AlmostSolved"):
-            return None
-        return np.array(solution.x).reshape(self.m, 6) + data.c
+        status = str(solution.status)
+        if status not in (SOLVED, ALMOST):
+            return None, status
+        return np.array(solution.x).reshape(self.m, 6) + data.c, status
+
+
+@dataclass(frozen=True)
+class Answer:
+    """The accepted solution of one segment QP, or why there is none.
+
+    ``u`` (m, 6) limit units, or ``None`` (every attempt failed: the segment's points are
+    rejected); ``attempts``: ``"<how>: <status>[, excess <e>]"`` per solve tried, in order
+    (one entry when the first solve was accepted).
+    """
+
+    u: np.ndarray | None
+    attempts: tuple[str, ...]
+
+    @property
+    def retried(self) -> bool:
+        """More than one solve was needed (or tried)."""
+        return len(self.attempts) > 1
 
 
 class SegmentSolvers:
@@ -228,6 +255,7 @@ class SegmentSolvers:
             raise PlanningError(unknown_choice("QP backend", backend, BACKENDS))
         self.backend = backend
         self._problems: dict[int, _CvxpyQP | _ClarabelQP] = {}
+        self._other: SegmentSolvers | None = None
 
     def get(self, m: int) -> _CvxpyQP | _ClarabelQP:
         """The compiled problem of size ``m``, compiled and solved once on the idle data if it
@@ -244,5 +272,40 @@ class SegmentSolvers:
             self.get(m)
 
     def solve(self, data: Packed) -> np.ndarray | None:
-        """Solution ``u`` (m, 6) of the packed problem, or ``None`` if the solver failed."""
-        return self.get(data.m).solve(data)
+        """Solution ``u`` (m, 6) of the packed problem, or ``None`` if no attempt was accepted."""
+        return self.answer(data).u
+
+    def answer(self, data: Packed) -> Answer:
+        """Solve ``data``; accept only a solved answer within :data:`FEASIBILITY`, else retry.
+
+        An answer beyond it by at most :data:`POLISHABLE` is first moved inside
+        (:func:`polish`). The retries, in order: the rescaled problem (:func:`solve_rescaled`),
+        the chain form (:func:`solve_chained`), the other backend's compiled problem. The
+        first solved answer within :data:`FEASIBILITY` is taken; failing that, the "almost
+        solved" one within it with the least objective; failing that, none.
+        """
+        attempts: list[str] = []
+        almost: list[tuple[float, np.ndarray]] = []
+        for how, attempt in self._attempts(data):
+            u, status = attempt()
+            e = excess(data, u) if u is not None else float("inf")
+            attempts.append(f"{how}: {status}" + (f", excess {e:.1e}" if u is not None and e > 0 else ""))
+            if FEASIBILITY < e <= POLISHABLE:
+                u = polish(data, u)
+                e = excess(data, u) if u is not None else float("inf")
+                attempts[-1] += f" (polished: {e:.1e})" if u is not None else " (not polishable)"
+            if u is not None and e <= FEASIBILITY:
+                if status == SOLVED:
+                    return Answer(u, tuple(attempts))
+                almost.append((objective(data, u), u))
+        if almost:
+            return Answer(min(almost, key=lambda ou: ou[0])[1], tuple(attempts))
+        return Answer(None, tuple(attempts))
+
+    def _attempts(self, data: Packed):
+        yield self.backend, lambda: self.get(data.m).solve(data)
+        yield "rescaled", lambda: solve_rescaled(data, TOLERANCE)
+        yield "chained", lambda: solve_chained(data, TOLERANCE)
+        if self._other is None:
+            self._other = SegmentSolvers(BACKENDS[1 - BACKENDS.index(self.backend)])
+        yield self._other.backend, lambda: self._other.get(data.m).solve(data)
