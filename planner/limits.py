@@ -32,7 +32,7 @@ import numpy as np
 from pathcorr.cell.model import Limits
 from pathcorr.errors import PlanningError
 
-from .limits_input import check_distance, check_limits, check_shapes, invalid_points
+from .limits_input import check_distance, check_limits, check_shapes, covariance_problems, quick_invalid
 from .segment_qp import Answer, SegmentSolvers, bucket_size, idle
 from .segment_rescue import FEASIBILITY
 from .segments import (
@@ -65,6 +65,20 @@ def scale_of(limits: Limits) -> np.ndarray:
     return np.repeat([limits.translation, limits.rotation], 3)
 
 
+def _limit_units(cov: np.ndarray, limits: Limits) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Covariances (n, 6, 6) in limit units, and the eigenvalues (n, 6) and vectors of
+    their symmetric part."""
+    s = 1.0 / scale_of(limits)
+    cu = cov * s[:, None] * s[None, :]
+    lam, V = np.linalg.eigh(0.5 * (cu + np.swapaxes(cu, 1, 2)))
+    return cu, lam, V
+
+
+def _metric(lam: np.ndarray, V: np.ndarray) -> np.ndarray:
+    inv = 1.0 / np.clip(lam, FLOOR**2, CAP**2)
+    return np.einsum("nij,nj,nkj->nik", V, inv, V)
+
+
 def limit_metric(cov: np.ndarray, limits: Limits) -> np.ndarray:
     """Regularised information (n, 6, 6) of covariances ``cov`` (n, 6, 6), in limit units.
 
@@ -72,10 +86,17 @@ def limit_metric(cov: np.ndarray, limits: Limits) -> np.ndarray:
     is inverted: ``W_u = V diag(1 / clip(lambda)) V^T``. The SI metric is
     ``W = D W_u D`` with ``D = diag(1 / scale)``.
     """
-    s = 1.0 / scale_of(limits)
-    lam, V = np.linalg.eigh(cov * s[:, None] * s[None, :])
-    inv = 1.0 / np.clip(lam, FLOOR**2, CAP**2)
-    return np.einsum("nij,nj,nkj->nik", V, inv, V)
+    _, lam, V = _limit_units(cov, limits)
+    return _metric(lam, V)
+
+
+class _BadCovariance(Exception):
+    """Points of a segment whose covariance is not one (internal: the solve starts again
+    without them)."""
+
+    def __init__(self, points: np.ndarray, notes: list[str]) -> None:
+        super().__init__("; ".join(notes))
+        self.points, self.notes = points, notes
 
 
 @dataclass(frozen=True)
@@ -138,10 +159,20 @@ class LimitsProblem:
         """
         start = time.perf_counter()
         check_shapes(self.n, c, cov, linked)
-        invalid, notes = invalid_points(c, cov, self.scale, FLOOR)
-        linked = np.asarray(linked, dtype=bool)
+        invalid, notes = quick_invalid(c, cov)
+        while True:
+            try:
+                return self._solve(c, cov, np.asarray(linked, dtype=bool), invalid, notes, start)
+            except _BadCovariance as bad:
+                invalid, notes = invalid.copy(), notes + bad.notes
+                invalid[bad.points] = True
+
+    def _solve(self, c: np.ndarray, cov: np.ndarray, linked: np.ndarray, invalid: np.ndarray,
+               notes: list[str], start: float) -> LimitsResult:
+        """:meth:`solve` with the ``invalid`` points left out (no segment, no coupling; failed,
+        keeping their estimate)."""
         x = np.array(c, dtype=float, copy=True)
-        if invalid.any():  # left out: no segment, no coupling; failed, keeping the estimate
+        if invalid.any():
             linked = linked & ~invalid[:-1] & ~invalid[1:]
             c = np.where(invalid[:, None], 0.0, c)
             cov = np.where(invalid[:, None, None], np.eye(6), cov)
@@ -150,6 +181,7 @@ class LimitsProblem:
         failed = invalid.copy()
         if not segs:
             return LimitsResult(x, (), failed, 0, time.perf_counter() - start, 0, invalid, tuple(notes))
+        notes = list(notes)
         first, last = chain_bounds(linked)
         pending = make_reachable(segs, c, self.rate_bound, linked)
         final: dict[Segment, np.ndarray | None] = {}
@@ -220,7 +252,11 @@ class LimitsProblem:
         for a, b in segs:
             sl = slice(k, k + b - a)
             slots.append(sl)
-            data.G[sl] = np.swapaxes(np.linalg.cholesky(limit_metric(cov[a:b], self.limits)), 1, 2)
+            cu, lam, V = _limit_units(cov[a:b], self.limits)
+            bad, why = covariance_problems(cu, lam, FLOOR, first=a)
+            if bad.any():
+                raise _BadCovariance(a + np.flatnonzero(bad), why)
+            data.G[sl] = np.swapaxes(np.linalg.cholesky(_metric(lam, V)), 1, 2)
             data.c[sl] = c[a:b] / s
             data.box[sl] = self.box
             data.rate[k:k + b - a - 1] = self.rate_bound[a:b - 1] / s[0]

@@ -63,27 +63,36 @@ def check_shapes(n: int, c: np.ndarray, cov: np.ndarray, linked: np.ndarray) -> 
                                 f"got {np.shape(array)}")
 
 
-def invalid_points(c: np.ndarray, cov: np.ndarray, scale: np.ndarray,
-                   floor: float) -> tuple[np.ndarray, list[str]]:
-    """(n,) bool: points whose correction ``c`` (n, 6) or covariance ``cov`` (n, 6, 6) is
-    garbage, and one note per such point. A covariance is judged in limit units (``scale``
-    (6,)): symmetric to :data:`SYMMETRY`, least eigenvalue >= ``-PSD_TOLERANCE`` times
-    max(largest, ``floor`` ^ 2)."""
-    finite = np.all(np.isfinite(c), axis=1) & np.all(np.isfinite(cov), axis=(1, 2))
-    s = 1.0 / scale
-    cu = np.where(finite[:, None, None], cov, 0.0) * s[:, None] * s[None, :]
-    size = np.abs(cu).max(axis=(1, 2))
-    asym = np.abs(cu - np.swapaxes(cu, 1, 2)).max(axis=(1, 2)) > SYMMETRY * np.maximum(size, floor**2)
-    lam = np.linalg.eigvalsh(0.5 * (cu + np.swapaxes(cu, 1, 2)))
-    negative = lam[:, 0] < -PSD_TOLERANCE * np.maximum(lam[:, -1], floor**2)
+def quick_invalid(c: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """(n,) bool: points with a non-finite correction ``c`` (n, 6) or covariance ``cov``
+    (n, 6, 6), or a negative variance (a negative-definite covariance has one), and one
+    note per such point. Cheap enough for every point of every run; the full test of a
+    covariance (:func:`covariance_problems`) is made where the QP uses it."""
+    n = len(c)
+    bad = np.zeros(n, dtype=bool)
+    finite_c = np.isfinite(c).all(axis=1) if not np.isfinite(c).all() else np.ones(n, dtype=bool)
+    finite_cov = np.isfinite(cov).all(axis=(1, 2)) if not np.isfinite(cov).all() else np.ones(n, dtype=bool)
+    var = np.diagonal(cov, axis1=1, axis2=2)
+    negative = (var < 0).any(axis=1) & finite_cov
+    bad = ~finite_c | ~finite_cov | negative
     notes = []
-    for i in np.flatnonzero(~finite | asym | negative):
-        if not finite[i]:
-            what = "correction" if not np.all(np.isfinite(c[i])) else "covariance"
-            notes.append(f"point {i}: {what} not finite")
-        elif asym[i]:
-            notes.append(f"point {i}: covariance not symmetric")
-        else:
-            notes.append(f"point {i}: covariance not positive semi-definite (least eigenvalue "
-                         f"{lam[i, 0]:.3g} in limit units)")
-    return ~finite | asym | negative, notes
+    for i in np.flatnonzero(bad):
+        what = "correction not finite" if not finite_c[i] else "covariance not finite" if not finite_cov[i] \
+            else f"covariance with a negative variance ({var[i].min():.3g})"
+        notes.append(f"point {i}: {what}")
+    return bad, notes
+
+
+def covariance_problems(cu: np.ndarray, lam: np.ndarray, floor: float,
+                        first: int = 0) -> tuple[np.ndarray, list[str]]:
+    """(k,) bool: covariances ``cu`` (k, 6, 6) in limit units, with the eigenvalues ``lam``
+    (k, 6) ascending of their symmetric part, that are not symmetric to :data:`SYMMETRY`
+    or have an eigenvalue below ``-PSD_TOLERANCE * max(largest, floor^2)``; a note each
+    (``point <first + j>`` for the j-th given)."""
+    size = np.maximum(np.abs(cu).max(axis=(1, 2)), floor**2)
+    asym = np.abs(cu - np.swapaxes(cu, 1, 2)).max(axis=(1, 2)) > SYMMETRY * size
+    indefinite = lam[:, 0] < -PSD_TOLERANCE * np.maximum(lam[:, -1], floor**2)
+    notes = [f"point {first + j}: covariance not symmetric" if asym[j] else
+             f"point {first + j}: covariance not positive semi-definite (least eigenvalue {lam[j, 0]:.3g} "
+             f"of {lam[j, -1]:.3g}, limit units)" for j in np.flatnonzero(asym | indefinite)]
+    return asym | indefinite, notes

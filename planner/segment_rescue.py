@@ -37,8 +37,10 @@ POLISHABLE = 1e-6
 MOVE = 1e-7
 """Limit units: the most :func:`polish` may move an answer (the QP's accuracy along the
 metric's weak directions, see :data:`planner.limits.CAP`)."""
-ZERO = 1e-12
-"""Limit units: a cone or box radius below this is an equality."""
+ZERO = 1e-8
+"""Limit units: a cone or box radius below this is solved as an equality (an interior-point
+method cannot approach a cone without interior; the optimum moves by less than the radius,
+below :data:`MOVE`, and the equality satisfies the bound)."""
 INACTIVE = 2.0
 """Limit units: a rate or anchor bound that no two points in the unit ball reach."""
 
@@ -91,15 +93,19 @@ def reference(data: Packed) -> np.ndarray:
 
 
 def polish(data: Packed, u: np.ndarray) -> np.ndarray | None:
-    """``u`` moved just far enough towards :func:`reference` that no constraint is exceeded
-    (the constraints are convex: on the segment between a feasible point and ``u`` each
-    one is at most its linear interpolation); ``None`` if that cannot be done (the
-    reference has no margin in an exceeded constraint, or is not feasible itself, or the
-    move would exceed :data:`MOVE`).
+    """``u`` clipped to its boxes and rotation balls (projections that move no other
+    constraint outwards: clipping is 1-Lipschitz per component, the anchors lie inside the
+    boxes, rotations enter nothing else), then moved just far enough towards
+    :func:`reference` that no constraint is exceeded (the constraints are convex: on the
+    segment between a feasible point and ``u`` each one is at most its linear interpolation);
+    ``None`` if that cannot be done (the reference has no margin in an exceeded constraint,
+    or is not feasible itself, or the move would exceed :data:`MOVE`).
     The move is ``(1 - alpha) |u - ref|`` with ``1 - alpha`` about the excess over the
     reference's margin: ~1e-9 of the way for an excess of 1e-9 against a margin of 1."""
     if not np.all(np.isfinite(u)):
         return None
+    u = np.clip(u, -data.box, data.box)  # a projection that moves no other constraint outwards
+    u[:, 3:] /= np.maximum(1.0, np.linalg.norm(u[:, 3:], axis=1))[:, None]  # the rotation ball alike
     g = constraint_values(data, u)
     over = g > 0.0
     if not over.any():
@@ -129,6 +135,7 @@ def _chains(data: Packed) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     start[1:] = data.rate >= INACTIVE
     anchored = start & (data.b_prev < INACTIVE)
     rho = np.where(start, np.where(anchored, data.b_prev, 1.0), np.r_[1.0, data.rate])
+    rho = np.where(rho < ZERO, 0.0, rho)  # an equality: the step (or anchor offset) is zero
     o = np.where(anchored[:, None], data.a_prev, 0.0)
     chain = np.cumsum(start) - 1
     L = np.tril((chain[:, None] == chain[None, :]).astype(float))
