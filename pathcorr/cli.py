@@ -195,18 +195,35 @@ def _robot_sim(args: argparse.Namespace) -> int:
 
 
 def _plan_points(args: argparse.Namespace) -> int:
+    import math
     from pathlib import Path
 
     from pathcorr.cell.loader import default_cell_path, load_cell
-    from pathcorr.errors import CellError
-    from planner.points import cell_plan, make_design, plan_even, plan_points, plan_report, planned_cell_text
+    from pathcorr.errors import CellError, PlanningError
+    from planner.points import (
+        best_effort,
+        cell_plan,
+        make_design,
+        met_as_asked,
+        plan_even,
+        plan_points,
+        plan_report,
+        planned_cell_text,
+        shortfalls,
+    )
 
+    if args.target_mm is not None and not (math.isfinite(args.target_mm) and args.target_mm > 0):
+        raise PlanningError(f"--target-mm must be a tolerance > 0 mm, got {args.target_mm:g}")
+    if not 0.0 < args.confidence < 1.0:
+        raise PlanningError(f"--confidence must be a probability in (0, 1), got {args.confidence:g}")
     source = Path(args.cell) if args.cell else default_cell_path()
     cell = load_cell(source)
     target = None if args.target_mm is None else args.target_mm * 1e-3
-    design = make_design(cell, target=target, confidence=args.confidence)
+    asked = make_design(cell, target=target, confidence=args.confidence)
+    design = best_effort(asked)  # points that cannot meet their tolerance get a best-effort plan
     plan = plan_points(design)
-    print(plan_report(plan, (plan_even(design, plan.attained), cell_plan(design))))
+    print(plan_report(plan, (plan_even(design, plan.attained), cell_plan(design)), asked=asked))
+    short = shortfalls(plan, asked)
     if args.write:
         out = Path(args.write)
         text = planned_cell_text(source.read_text(encoding="utf-8"), plan, source.parent, out.parent)
@@ -216,6 +233,12 @@ def _plan_points(args: argparse.Namespace) -> int:
             raise CellError(f"{out}: cannot write the cell file ({exc.strerror})") from exc
         written = load_cell(out)
         print(f"\nwrote {out}: {len(written.measurement.points)} correction points")
+    if short:
+        outside = int((~met_as_asked(plan, asked)).sum())
+        print(f"pathcorr: warning: {outside} of {len(asked.requirements.name)} application points do not "
+              f"meet their tolerance (programs {', '.join(s.program for s in short)}; see 'not met' above)",
+              file=sys.stderr)
+        return 2
     return 0
 
 
@@ -329,7 +352,8 @@ def _build_parser() -> argparse.ArgumentParser:
         dest="action", required=True, metavar="ACTION"
     )
     points = plan.add_parser("points", help="choose how many correction points and where, so that every "
-                             "application point meets its tolerance at a confidence")
+                             "application point meets its tolerance at a confidence (exit code 2: "
+                             "some cannot; they get a best-effort plan and the reason)")
     points.add_argument("--cell", default=None, help="cell file (default: the embedded default cell)")
     points.add_argument("--target-mm", type=float, default=None, metavar="X",
                         help="tolerance of every application point, mm (default: each robot's "

@@ -20,6 +20,15 @@ three rotations, so both balls have radius 1. The segments of one round are pack
 problems of up to :data:`PACK` points, each of a compiled size (``2^k`` or ``3 * 2^k``,
 the rest padding points pinned to zero by their objective and decoupled), compiled once
 per size: :mod:`planner.segment_qp`.
+
+Nothing fails silently: a segment's answer is accepted only if solved and within
+:data:`planner.segment_rescue.FEASIBILITY` limit units of every bound, else it is retried
+(:meth:`planner.segment_qp.SegmentSolvers.answer`), and the points of a segment no attempt
+answers are ``failed``. Limits and path distances that cannot be solved for, and arrays of
+the wrong shape, raise :class:`PlanningError`; a point with a non-finite correction or
+covariance, or a covariance that is not symmetric positive semi-definite, is ``invalid``:
+failed and left out of the rate coupling, the other points solved without it
+(:mod:`planner.limits_input`). ``notes`` name each such point and segment.
 """
 
 from __future__ import annotations

@@ -14,9 +14,14 @@ the direct Clarabel problem keeps its sparsity and only updates ``P`` and ``b``.
 solve for ``d = u - c``: the objective's optimum is then the clipping cost itself, not a
 large constant offset, so the solvers' relative gap tolerance means what it says.
 
-The bounds are not tightened: at :data:`TOLERANCE` Clarabel's solutions violate them by
-< 1e-10 limit units, and a tightening margin would move the optimum along weak directions
-of the metric by far more than it gains.
+The bounds are not tightened: at :data:`TOLERANCE` Clarabel's solutions mostly violate
+them by < 1e-10 limit units (a few segments in a hundred by up to ~3e-9), and a tightening
+margin would move the optimum along weak directions of the metric by far more than it
+gains. Instead an answer is accepted only if solved and within
+:data:`planner.segment_rescue.FEASIBILITY` (1e-9 limit units) of every bound: beyond it by
+little, it is moved inside (``polish``, by < 1e-7); otherwise the segment is retried
+(:meth:`SegmentSolvers.answer`: the rescaled problem, the chain form, the other backend),
+and a segment no attempt answers is failed (its points are rejected), never passed on.
 """
 
 from __future__ import annotations
@@ -39,7 +44,8 @@ TOLERANCE = 1e-10
 solution along the metric's weakest directions is only good to ~1e-4 limit units."""
 REDUCED_TOLERANCE = 1e-8
 """Clarabel's tolerances for "almost solved" (its defaults are 5e-5 .. 1e-4): a solve that
-stalls short of :data:`TOLERANCE` is still accepted at Clarabel's usual accuracy."""
+stalls short of :data:`TOLERANCE` is retried; its answer is taken only if no retry is
+solved, and only within :data:`planner.segment_rescue.FEASIBILITY` of every bound."""
 _SETTINGS = {"tol_gap_abs": TOLERANCE, "tol_gap_rel": TOLERANCE, "tol_feas": TOLERANCE,
              "reduced_tol_gap_abs": REDUCED_TOLERANCE, "reduced_tol_gap_rel": REDUCED_TOLERANCE,
              "reduced_tol_feas": REDUCED_TOLERANCE}

@@ -27,18 +27,23 @@ from pathcorr.errors import PlanningError
 from pathcorr.geometry import skew
 from pathcorr.simulation.montecarlo import monte_carlo
 from planner.points import (
+    BEST_EFFORT,
+    best_effort,
     dumps_toml,
     evaluate,
     even_positions,
     feature_models,
     layout_cell,
     make_design,
+    met_as_asked,
     plan_even,
     plan_points,
     plan_report,
     planned_cell_data,
     planned_cell_text,
     requirements_at,
+    robot_floor,
+    shortfalls,
 )
 from studies.common import at_tcp, judged_error, stack_needed
 
@@ -154,7 +159,55 @@ def test_unreachable_tolerances_are_reported(default_cell, models) -> None:
     plan = plan_points(d)
     np.testing.assert_array_equal(plan.attained, ~weld)
     assert plan.complete and plan.count < len(default_cell.measurement.points)
-    assert "66 application points cannot meet their tolerance" in plan_report(plan)
+    report = plan_report(plan)
+    assert "66 application points cannot meet their tolerance" in report
+    planned_row = re.search(r"^\s*planned\s.*$", report, re.MULTILINE).group(0)
+    assert planned_row.rstrip().endswith(f"no (66 of {len(weld)} outside)")  # never "all met: yes"
+    assert "not met: program 'weld', 66 of 66 points" in report and "accuracy alone" in report
+
+
+@pytest.mark.slow
+def test_programs_that_cannot_be_met_get_a_best_effort_plan(default_cell, models) -> None:
+    """At 0.5 mm the weld and clean robots' accuracy alone exceeds the tolerance (all their
+    points are on the sill): they are planned for 1.1 x their robot alone, not dropped."""
+    asked = make_design(default_cell, target=0.5e-3, models=models)
+    program = np.array(asked.requirements.program)
+    floor = math.sqrt(-2 * math.log(0.05)) * asked.requirements.robot_sigma  # chi-square, 2 DOFs, 95 %
+    np.testing.assert_allclose(robot_floor(asked), floor)
+    np.testing.assert_array_equal(~asked.reachable, np.isin(program, ["weld", "clean"]))
+    plan = plan_points(best_effort(asked))
+    sill = [t.name for t in asked.templates].index("sill")
+    assert len(plan.positions[sill]) > 0
+    hopeless = ~asked.reachable
+    assert plan.attained[hopeless].all()
+    assert np.all(plan.evaluation.error[hopeless] <= BEST_EFFORT * floor[hopeless] * (1 + 1e-9))
+    met = met_as_asked(plan, asked)
+    assert not met[hopeless].any()
+    short = {s.program: s for s in shortfalls(plan, asked)}
+    assert {"weld", "clean"} <= set(short) and "accuracy alone" in short["weld"].reason
+    assert len(short["weld"].points) == int((program == "weld").sum())
+    report = plan_report(plan, asked=asked)
+    assert re.search(r"^\s*planned\s.*no \(\d+ of 99 outside\)\s*$", report, re.MULTILINE)
+
+
+def test_cli_arguments_are_checked_in_their_units(capsys) -> None:
+    for args, message in ((["--target-mm", "-1"], "--target-mm must be a tolerance > 0 mm, got -1"),
+                          (["--target-mm", "nan"], "--target-mm must be a tolerance > 0 mm, got nan"),
+                          (["--confidence", "1.5"], "--confidence must be a probability in (0, 1), got 1.5")):
+        assert main(["plan", "points", *args]) == 1
+        err = capsys.readouterr().err
+        assert err.strip() == f"pathcorr: error: {message}"  # one line, no traceback
+
+
+@pytest.mark.slow
+def test_cli_warns_and_exits_2_when_a_tolerance_cannot_be_met(tmp_path, capsys) -> None:
+    out = tmp_path / "cell.toml"
+    assert main(["plan", "points", "--target-mm", "0.5", "--write", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.count("\n") == 1 and captured.err.startswith("pathcorr: warning: ")
+    assert "programs weld, clean" in captured.err
+    assert "not met: program 'weld'" in captured.out
+    assert len(load_cell(out).measurement.points) > 0  # the best-effort plan is written: no work lost
 
 
 def test_written_cell_loads_with_the_planned_points(planned, tmp_path) -> None:

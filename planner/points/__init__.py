@@ -7,7 +7,8 @@ and as short a measurement run, as it can.
 
 :mod:`.design` states the planning problem (feature templates, requirements),
 :mod:`.criterion` predicts what a layout of points achieves, :mod:`.selection` chooses the
-points, :mod:`.report` describes a plan for people and :mod:`.cellfile` writes the planned
+points, :mod:`.effort` judges a plan against what was asked (a best effort where a tolerance
+cannot be met), :mod:`.report` describes a plan for people and :mod:`.cellfile` writes the planned
 cell file.
 
 Units: SI (m, s) inside; the cell file written by :func:`planned_cell_data` speaks mm and deg.
@@ -27,10 +28,12 @@ from .design import (
     requirements,
     requirements_at,
 )
+from .effort import BEST_EFFORT, Shortfall, best_effort, met_as_asked, robot_floor, shortfalls
 from .report import feature_profile, plan_report
 from .selection import MAX_PASSES, PointsPlan, cell_plan, even_positions, plan_even, plan_points
 
 __all__ = [
+    "BEST_EFFORT",
     "CANDIDATE_STEP",
     "DEFAULT_CONFIDENCE",
     "JUDGED_DEFAULT",
@@ -41,6 +44,8 @@ __all__ = [
     "PointsDesign",
     "PointsPlan",
     "Requirements",
+    "Shortfall",
+    "best_effort",
     "cell_plan",
     "dumps_toml",
     "evaluate",
@@ -49,6 +54,7 @@ __all__ = [
     "feature_profile",
     "layout_cell",
     "make_design",
+    "met_as_asked",
     "plan_even",
     "plan_points",
     "plan_report",
@@ -56,5 +62,7 @@ __all__ = [
     "planned_cell_text",
     "requirements",
     "requirements_at",
+    "robot_floor",
     "run_times",
+    "shortfalls",
 ]

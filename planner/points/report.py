@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from .criterion import evaluate
-from .design import requirements_at
+from .design import PointsDesign, requirements_at
+from .effort import BEST_EFFORT, met_as_asked, shortfalls
 from .selection import PointsPlan
 
 
@@ -28,12 +29,20 @@ def feature_profile(plan: PointsPlan, step: float = 0.01) -> dict[str, tuple[np.
     return {t.name: (at[names == t.name], sigma[names == t.name]) for t in plan.design.templates}
 
 
-def plan_report(plan: PointsPlan, others: tuple[PointsPlan, ...] = ()) -> str:
+def plan_report(plan: PointsPlan, others: tuple[PointsPlan, ...] = (),
+                asked: PointsDesign | None = None) -> str:
     """The plan for people: requirements per program, the layouts compared, the chosen
-    points and the predicted error along each feature (mm, s)."""
+    points and the predicted error along each feature (mm, s).
+
+    ``asked``: the design as asked, when ``plan`` was made for a :func:`best_effort` one;
+    "met" and "all met" are always judged against the tolerances asked, over every
+    application point (a point planned as a best effort, or given up, is not met).
+    """
     from pathcorr.texttables import table
 
     design, req, ev = plan.design, plan.design.requirements, plan.evaluation
+    asked = design if asked is None else asked
+    met = met_as_asked(plan, asked)
     cell = design.cell
     pct = f"{design.confidence * 100:g} %"
     out = [f"correction-point plan for cell {cell.name!r} ({cell.source})",
@@ -47,22 +56,31 @@ def plan_report(plan: PointsPlan, others: tuple[PointsPlan, ...] = ()) -> str:
         a = robot.accuracy.repeatability if own else robot.accuracy.absolute
         floor = design.quantile[m] * req.robot_sigma[m]
         rows.append([prog.name, robot.name, "repeatability" if own else "absolute", a * 1e3,
-                     float(req.target[m].max() * 1e3), float(floor.max() * 1e3), int(m.sum()),
-                     int(plan.attained[m].sum()), int(plan.met[m].sum()), float(ev.error[m].max() * 1e3)])
+                     float(asked.requirements.target[m].max() * 1e3), float(floor.max() * 1e3),
+                     float(req.target[m].max() * 1e3), int(m.sum()), int(plan.attained[m].sum()),
+                     int(met[m].sum()), float(ev.error[m].max() * 1e3)])
     out += ["", table(["program", "robot", "accuracy", "[mm]", "tolerance [mm]", f"robot alone @{pct} [mm]",
-                       "points", "planned for", "met", f"worst error @{pct} [mm]"], rows)]
-    unreachable = ~design.reachable
+                       "planned to [mm]", "points", "planned for", "met", f"worst error @{pct} [mm]"], rows)]
+    unreachable = ~asked.reachable
     if unreachable.any():
         out.append(f"{int(unreachable.sum())} application points cannot meet their tolerance whatever "
-                   f"the correction points: their robot's accuracy alone exceeds it")
+                   f"the correction points: their robot's accuracy alone exceeds it"
+                   + (f" (planned as a best effort: within {BEST_EFFORT:g} x the robot alone)"
+                      if design is not asked else ""))
     rows = []
     for p in (plan, *others):
         span = sum(t.hi - t.lo for t in design.templates)
         r = p.evaluation.ratio[plan.attained]
+        short = int((~met_as_asked(p, asked)).sum())
         rows.append([p.method, p.count, p.count / span if span > 0 else float("nan"), p.flyby_time,
-                     p.stop_time, float(r.max(initial=0.0)), "yes" if np.all(r <= 1.0 + 1e-9) else "no"])
+                     p.stop_time, float(r.max(initial=0.0)),
+                     "yes" if not short else f"no ({short} of {len(met)} outside)"])
     out += ["", table(["layout", "points", "per metre", "fly-by run [s]", "stop-and-go run [s]",
-                       "worst error / tolerance", "all met"], rows)]
+                       "worst error / planned-to (planned for)", "all met (tolerance asked)"], rows)]
+    for short in shortfalls(plan, asked):
+        total = int(np.sum(np.array(req.program) == short.program))
+        out.append(f"not met: program {short.program!r}, {len(short.points)} of {total} points (worst "
+                   f"{short.worst * 1e3:.3f} mm for {short.tolerance * 1e3:.3f} mm): {short.reason}")
     rows = []
     for t, pos in zip(design.templates, plan.positions, strict=True):
         on = req.feature == t.index
