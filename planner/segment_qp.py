@@ -79,6 +79,9 @@ class Packed:
         return self.c.shape[0]
 
 
+CHAINED_MAX = 32
+"""Largest segment problem retried in the chain form (:func:`solve_chained`, dense in the
+translations: ``(6 m)^2`` entries)."""
 BIG = 3.0
 """Limit units: a bound that no two points inside the translation ball reach (inactive)."""
 
@@ -285,14 +288,16 @@ class SegmentSolvers:
         """Solve ``data``; accept only a solved answer within :data:`FEASIBILITY`, else retry.
 
         An answer beyond it by at most :data:`POLISHABLE` is first moved inside
-        (:func:`polish`). The retries, in order: the rescaled problem (:func:`solve_rescaled`),
-        the chain form (:func:`solve_chained`), the other backend's compiled problem. The
-        first solved answer within :data:`FEASIBILITY` is taken; failing that, the "almost
-        solved" one within it with the least objective; failing that, none.
+        (:func:`polish`). The retries: the rescaled problem (:func:`solve_rescaled`), the
+        chain form (:func:`solve_chained`, up to :data:`CHAINED_MAX` points) and the other
+        backend's compiled problem (first, if the answer in hand is "almost solved" within
+        :data:`FEASIBILITY`: the cheaper retry). The first solved answer within
+        :data:`FEASIBILITY` is taken; failing that, the "almost solved" one within it with
+        the least objective; failing that, none (the segment's points are failed).
         """
         attempts: list[str] = []
         almost: list[tuple[float, np.ndarray]] = []
-        for how, attempt in self._attempts(data):
+        for how, attempt in self._attempts(data, lambda: bool(almost)):
             u, status = attempt()
             e = excess(data, u) if u is not None else float("inf")
             attempts.append(f"{how}: {status}" + (f", excess {e:.1e}" if u is not None and e > 0 else ""))
@@ -308,10 +313,19 @@ class SegmentSolvers:
             return Answer(min(almost, key=lambda ou: ou[0])[1], tuple(attempts))
         return Answer(None, tuple(attempts))
 
-    def _attempts(self, data: Packed):
-        yield self.backend, lambda: self.get(data.m).solve(data)
-        yield "rescaled", lambda: solve_rescaled(data, TOLERANCE)
-        yield "chained", lambda: solve_chained(data, TOLERANCE)
+    def _attempts(self, data: Packed, usable):
+        """The solves to try in order; ``usable()`` says whether an "almost solved" answer
+        within :data:`FEASIBILITY` is at hand (the compiled other backend is then asked
+        first: it is the cheaper retry)."""
         if self._other is None:
             self._other = SegmentSolvers(BACKENDS[1 - BACKENDS.index(self.backend)])
-        yield self._other.backend, lambda: self._other.get(data.m).solve(data)
+        other = self._other
+        yield self.backend, lambda: self.get(data.m).solve(data)
+        first = usable()
+        if first:
+            yield other.backend, lambda: other.get(data.m).solve(data)
+        yield "rescaled", lambda: solve_rescaled(data, TOLERANCE)
+        if data.m <= CHAINED_MAX:  # its translations are dense in the chain form
+            yield "chained", lambda: solve_chained(data, TOLERANCE)
+        if not first:
+            yield other.backend, lambda: other.get(data.m).solve(data)

@@ -152,7 +152,7 @@ def _settings(tolerance: float, max_iter: int) -> clarabel.DefaultSettings:
     return settings
 
 
-def _solve(P: sp.csc_matrix, q: np.ndarray, blocks: list[tuple[str, np.ndarray, np.ndarray]],
+def _solve(P: sp.csc_matrix, q: np.ndarray, blocks: list,
            tolerance: float, max_iter: int) -> tuple[np.ndarray | None, str]:
     """Clarabel on ``min z'Pz/2 + q'z`` s.t. ``b - A z in K`` for blocks ``(kind, A, b)``
     (kind "zero", "nonneg" or "soc": one cone per block); ``z`` or ``None``, and the status."""
@@ -161,7 +161,7 @@ def _solve(P: sp.csc_matrix, q: np.ndarray, blocks: list[tuple[str, np.ndarray, 
     kinds = {"zero": clarabel.ZeroConeT, "nonneg": clarabel.NonnegativeConeT,
              "soc": clarabel.SecondOrderConeT}
     cones = [kinds[kind](M.shape[0]) for kind, M, _ in blocks]
-    A = sp.csc_matrix(np.vstack([M for _, M, _ in blocks]))
+    A = sp.vstack([sp.csr_matrix(M) for _, M, _ in blocks], format="csc")
     b = np.concatenate([rhs for _, _, rhs in blocks])
     try:
         solution = clarabel.DefaultSolver(P, q, A, b, cones, _settings(tolerance, max_iter)).solve()
@@ -173,12 +173,14 @@ def _solve(P: sp.csc_matrix, q: np.ndarray, blocks: list[tuple[str, np.ndarray, 
     return np.array(solution.x), status
 
 
-def _cone_rows(M: np.ndarray, centre: np.ndarray, radius: float) -> tuple[str, np.ndarray, np.ndarray]:
-    """``|M z - centre| <= radius`` as rows ``b - A z`` in a cone: an equality for a zero radius,
-    else divided by the radius (a unit cone)."""
+def _cone_rows(M, centre: np.ndarray, radius: float) -> tuple[str, sp.csr_matrix, np.ndarray]:
+    """``|M z - centre| <= radius`` (``M`` dense or sparse) as rows ``b - A z`` in a cone: an
+    equality for a zero radius, else divided by the radius (a unit cone)."""
+    M = sp.csr_matrix(M)
     if radius < ZERO:
         return "zero", M, centre
-    return "soc", np.vstack([np.zeros(M.shape[1]), M / radius]), np.r_[1.0, centre / radius]
+    return "soc", sp.vstack([sp.csr_matrix((1, M.shape[1])), M / radius], format="csr"), \
+        np.r_[1.0, centre / radius]
 
 
 def solve_chained(data: Packed, tolerance: float, max_iter: int = 400) -> tuple[np.ndarray | None, str]:
@@ -235,25 +237,25 @@ def solve_rescaled(data: Packed, tolerance: float, max_iter: int = 400) -> tuple
     constraints that cannot bind left out; the solution ``u`` (m, 6) or ``None``, and the status."""
     m = data.m
     n = 6 * m
-    eye = np.eye(n)
+    eye = sp.identity(n, format="csr")
     c = data.c.ravel()
-    blocks: list[tuple[str, np.ndarray, np.ndarray]] = []
+    blocks: list[tuple[str, sp.csr_matrix, np.ndarray]] = []
     box = data.box.ravel()
-    pinned = box < ZERO
-    if pinned.any():
+    pinned = np.flatnonzero(box < ZERO)
+    if len(pinned):
         blocks.append(("zero", eye[pinned], -c[pinned]))
-    boxed = ~pinned & (box < 1.0)
-    if boxed.any():
-        S = eye[boxed] / box[boxed, None]
+    boxed = np.flatnonzero((box >= ZERO) & (box < 1.0))
+    if len(boxed):
+        S = sp.diags(1.0 / box[boxed]) @ eye[boxed]
         shift = c[boxed] / box[boxed]
-        blocks.append(("nonneg", np.vstack([S, -S]), np.r_[1.0 - shift, 1.0 + shift]))
+        blocks.append(("nonneg", sp.vstack([S, -S], format="csr"), np.r_[1.0 - shift, 1.0 + shift]))
     for i in range(m):
         t, r = eye[6 * i:6 * i + 3], eye[6 * i + 3:6 * i + 6]
         blocks.append(_cone_rows(t, -c[6 * i:6 * i + 3], 1.0))
         blocks.append(_cone_rows(r, -c[6 * i + 3:6 * i + 6], 1.0))
         if i > 0 and data.rate[i - 1] < INACTIVE:
             step = t - eye[6 * i - 6:6 * i - 3]
-            blocks.append(_cone_rows(step, -step @ c, data.rate[i - 1]))
+            blocks.append(_cone_rows(step, -(step @ c), data.rate[i - 1]))
         for bound, centre in ((data.b_prev, data.a_prev), (data.b_next, data.a_next)):
             if bound[i] < INACTIVE:
                 blocks.append(_cone_rows(t, centre[i] - c[6 * i:6 * i + 3], bound[i]))
