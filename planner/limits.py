@@ -20,6 +20,15 @@ three rotations, so both balls have radius 1. The segments of one round are pack
 problems of up to :data:`PACK` points, each of a compiled size (``2^k`` or ``3 * 2^k``,
 the rest padding points pinned to zero by their objective and decoupled), compiled once
 per size: :mod:`planner.segment_qp`.
+
+Nothing fails silently: a segment's answer is accepted only if solved and within
+:data:`planner.segment_rescue.FEASIBILITY` limit units of every bound, else it is retried
+(:meth:`planner.segment_qp.SegmentSolvers.answer`), and the points of a segment no attempt
+answers are ``failed``. Limits and path distances that cannot be solved for, and arrays of
+the wrong shape, raise :class:`PlanningError`; a point with a non-finite correction or
+covariance, or a covariance that is not symmetric positive semi-definite, is ``invalid``:
+failed and left out of the rate coupling, the other points solved without it
+(:mod:`planner.limits_input`). ``notes`` name each such point and segment.
 """
 
 from __future__ import annotations
@@ -32,7 +41,9 @@ import numpy as np
 from pathcorr.cell.model import Limits
 from pathcorr.errors import PlanningError
 
-from .segment_qp import SegmentSolvers, bucket_size, idle
+from .limits_input import check_distance, check_limits, check_shapes, covariance_problems, quick_invalid
+from .segment_qp import Answer, SegmentSolvers, bucket_size, idle
+from .segment_rescue import FEASIBILITY
 from .segments import (
     Segment,
     anchors,
@@ -63,6 +74,20 @@ def scale_of(limits: Limits) -> np.ndarray:
     return np.repeat([limits.translation, limits.rotation], 3)
 
 
+def _limit_units(cov: np.ndarray, limits: Limits) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Covariances (n, 6, 6) in limit units, and the eigenvalues (n, 6) and vectors of
+    their symmetric part."""
+    s = 1.0 / scale_of(limits)
+    cu = cov * s[:, None] * s[None, :]
+    lam, V = np.linalg.eigh(0.5 * (cu + np.swapaxes(cu, 1, 2)))
+    return cu, lam, V
+
+
+def _metric(lam: np.ndarray, V: np.ndarray) -> np.ndarray:
+    inv = 1.0 / np.clip(lam, FLOOR**2, CAP**2)
+    return np.einsum("nij,nj,nkj->nik", V, inv, V)
+
+
 def limit_metric(cov: np.ndarray, limits: Limits) -> np.ndarray:
     """Regularised information (n, 6, 6) of covariances ``cov`` (n, 6, 6), in limit units.
 
@@ -70,10 +95,17 @@ def limit_metric(cov: np.ndarray, limits: Limits) -> np.ndarray:
     is inverted: ``W_u = V diag(1 / clip(lambda)) V^T``. The SI metric is
     ``W = D W_u D`` with ``D = diag(1 / scale)``.
     """
-    s = 1.0 / scale_of(limits)
-    lam, V = np.linalg.eigh(cov * s[:, None] * s[None, :])
-    inv = 1.0 / np.clip(lam, FLOOR**2, CAP**2)
-    return np.einsum("nij,nj,nkj->nik", V, inv, V)
+    _, lam, V = _limit_units(cov, limits)
+    return _metric(lam, V)
+
+
+class _BadCovariance(Exception):
+    """Points of a segment whose covariance is not one (internal: the solve starts again
+    without them)."""
+
+    def __init__(self, points: np.ndarray, notes: list[str]) -> None:
+        super().__init__("; ".join(notes))
+        self.points, self.notes = points, notes
 
 
 @dataclass(frozen=True)
@@ -87,6 +119,11 @@ class LimitsResult:
             ``correction`` is the estimate; they must be rejected).
         solves: number of QP solves.
         solve_time: s.
+        retried: segment problems that needed more than one solve (:class:`Answer`).
+        invalid: (n,) bool, points whose estimate is not a correction with a covariance
+            (non-finite, or a covariance that is not symmetric positive semi-definite):
+            failed too, and left out of the rate coupling.
+        notes: one line per invalid point and per segment problem no solve answered.
     """
 
     correction: np.ndarray
@@ -94,6 +131,9 @@ class LimitsResult:
     failed: np.ndarray
     solves: int
     solve_time: float
+    retried: int = 0
+    invalid: np.ndarray | None = None
+    notes: tuple[str, ...] = ()
 
 
 class LimitsProblem:
@@ -104,10 +144,13 @@ class LimitsProblem:
     """
 
     def __init__(self, limits: Limits, distance: np.ndarray, solvers: SegmentSolvers) -> None:
-        """Hold the program's limits (m, rad) and rate bounds ``limits.rate * distance`` (m)."""
+        """Hold the program's limits (m, rad) and rate bounds ``limits.rate * distance`` (m);
+        :class:`PlanningError` for limits or distances that cannot be solved for
+        (:mod:`planner.limits_input`)."""
+        check_limits(limits)
         self.limits = limits
         self.scale = scale_of(limits)
-        self.rate_bound = limits.rate * np.asarray(distance, dtype=float)
+        self.rate_bound = limits.rate * check_distance(distance)
         self.box = np.minimum(limits.dof / self.scale, 1.0)
         self.solvers = solvers
 
@@ -124,22 +167,41 @@ class LimitsProblem:
         segments keep their estimate exactly.
         """
         start = time.perf_counter()
+        check_shapes(self.n, c, cov, linked)
+        invalid, notes = quick_invalid(c, cov)
+        while True:
+            try:
+                return self._solve(c, cov, np.asarray(linked, dtype=bool), invalid, notes, start)
+            except _BadCovariance as bad:
+                invalid, notes = invalid.copy(), notes + bad.notes
+                invalid[bad.points] = True
+
+    def _solve(self, c: np.ndarray, cov: np.ndarray, linked: np.ndarray, invalid: np.ndarray,
+               notes: list[str], start: float) -> LimitsResult:
+        """:meth:`solve` with the ``invalid`` points left out (no segment, no coupling; failed,
+        keeping their estimate)."""
+        x = np.array(c, dtype=float, copy=True)
+        if invalid.any():
+            linked = linked & ~invalid[:-1] & ~invalid[1:]
+            c = np.where(invalid[:, None], 0.0, c)
+            cov = np.where(invalid[:, None, None], np.eye(6), cov)
         segs = find_segments(point_violations(c, self.limits),
                              rate_violations(c, self.rate_bound, linked), linked)
-        x = c.copy()
-        failed = np.zeros(self.n, dtype=bool)
+        failed = invalid.copy()
         if not segs:
-            return LimitsResult(x, (), failed, 0, time.perf_counter() - start)
+            return LimitsResult(x, (), failed, 0, time.perf_counter() - start, 0, invalid, tuple(notes))
+        notes = list(notes)
         first, last = chain_bounds(linked)
         pending = make_reachable(segs, c, self.rate_bound, linked)
         final: dict[Segment, np.ndarray | None] = {}
         solves = 0
+        log: list[tuple[list[Segment], Answer]] = []
         while pending:
             solves += 1
             if solves > 2 * self.n.bit_length() + 2:
                 raise PlanningError("limits: segments did not settle (anchors still active)")
             regrown = []
-            for seg, u in zip(pending, self._solve_packed(pending, c, cov, linked), strict=True):
+            for seg, u in zip(pending, self._solve_packed(pending, c, cov, linked, log), strict=True):
                 left, right = (False, False) if u is None else self._active_anchors(seg, u, c, linked)
                 if left or right:
                     size = seg[1] - seg[0]
@@ -154,7 +216,12 @@ class LimitsProblem:
                 failed[a:b] = True
             else:
                 x[a:b] = u * self.scale
-        return LimitsResult(x, tuple(sorted(final)), failed, solves, time.perf_counter() - start)
+        for group, answer in log:
+            if answer.u is None:
+                notes.append(f"points {', '.join(f'{a}..{b - 1}' for a, b in group)}: no solve answered "
+                             f"within {FEASIBILITY:g} limit units ({'; '.join(answer.attempts)})")
+        return LimitsResult(x, tuple(sorted(final)), failed, solves, time.perf_counter() - start,
+                            sum(answer.retried for _, answer in log), invalid, tuple(notes))
 
     def _active_anchors(self, seg: Segment, u: np.ndarray, c: np.ndarray,
                         linked: np.ndarray) -> tuple[bool, bool]:
@@ -170,22 +237,23 @@ class LimitsProblem:
 
         return active(before, u[0], seg[0] - 1), active(after, u[-1], seg[1] - 1)
 
-    def _solve_packed(self, segs: list[Segment], c: np.ndarray, cov: np.ndarray,
-                      linked: np.ndarray) -> list[np.ndarray | None]:
+    def _solve_packed(self, segs: list[Segment], c: np.ndarray, cov: np.ndarray, linked: np.ndarray,
+                      log: list | None = None) -> list[np.ndarray | None]:
         """Solve the segments, packed into problems of up to :data:`PACK` points (a longer
         segment gets a problem of its own); their solutions in limit units."""
         out: list[np.ndarray | None] = []
         group: list[Segment] = []
         for seg in segs:
             if group and sum(b - a for a, b in group) + seg[1] - seg[0] > PACK:
-                out += self._solve_group(group, c, cov, linked)
+                out += self._solve_group(group, c, cov, linked, log)
                 group = []
             group.append(seg)
-        return out + self._solve_group(group, c, cov, linked)
+        return out + self._solve_group(group, c, cov, linked, log)
 
-    def _solve_group(self, segs: list[Segment], c: np.ndarray, cov: np.ndarray,
-                     linked: np.ndarray) -> list[np.ndarray | None]:
-        """Solve independent segments together in one problem of a compiled size."""
+    def _solve_group(self, segs: list[Segment], c: np.ndarray, cov: np.ndarray, linked: np.ndarray,
+                     log: list | None = None) -> list[np.ndarray | None]:
+        """Solve independent segments together in one problem of a compiled size; the
+        :class:`Answer` is appended to ``log`` with the segments."""
         data = idle(bucket_size(sum(b - a for a, b in segs)))
         s = self.scale
         slots = []
@@ -193,7 +261,11 @@ class LimitsProblem:
         for a, b in segs:
             sl = slice(k, k + b - a)
             slots.append(sl)
-            data.G[sl] = np.swapaxes(np.linalg.cholesky(limit_metric(cov[a:b], self.limits)), 1, 2)
+            cu, lam, V = _limit_units(cov[a:b], self.limits)
+            bad, why = covariance_problems(cu, lam, FLOOR, first=a)
+            if bad.any():
+                raise _BadCovariance(a + np.flatnonzero(bad), why)
+            data.G[sl] = np.swapaxes(np.linalg.cholesky(_metric(lam, V)), 1, 2)
             data.c[sl] = c[a:b] / s
             data.box[sl] = self.box
             data.rate[k:k + b - a - 1] = self.rate_bound[a:b - 1] / s[0]
@@ -205,8 +277,10 @@ class LimitsProblem:
                 data.a_next[sl.stop - 1] = c[after, :3] / s[0]
                 data.b_next[sl.stop - 1] = self.rate_bound[b - 1] / s[0]
             k += b - a
-        u = self.solvers.solve(data)
-        return [None if u is None else u[sl] for sl in slots]
+        answer = self.solvers.answer(data)
+        if log is not None:
+            log.append((segs, answer))
+        return [None if answer.u is None else answer.u[sl] for sl in slots]
 
 
 def binding(x: np.ndarray, limits: Limits, moved: np.ndarray) -> list[str]:
