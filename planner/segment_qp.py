@@ -37,6 +37,7 @@ import scipy.sparse as sp
 
 from pathcorr.errors import PlanningError, unknown_choice
 
+from .segment_data import Packed
 from .segment_rescue import FEASIBILITY, POLISHABLE, excess, objective, polish, solve_chained, solve_rescaled
 
 TOLERANCE = 1e-10
@@ -54,29 +55,6 @@ SOLVED, ALMOST = "Solved", "AlmostSolved"
 BACKENDS = ("cvxpy", "clarabel")
 """Ways to solve a segment QP: cvxpy + Clarabel (compiled with parameters) or Clarabel's
 own Python API on scipy.sparse matrices (the floor)."""
-
-
-@dataclass(frozen=True)
-class Packed:
-    """The data of one segment QP of ``m`` points, limit units (see module docstring).
-
-    ``G`` (m, 6, 6), ``c`` (m, 6), ``box`` (m, 6), ``rate`` (m - 1,), ``a_prev``/``a_next``
-    (m, 3), ``b_prev``/``b_next`` (m,).
-    """
-
-    G: np.ndarray
-    c: np.ndarray
-    box: np.ndarray
-    rate: np.ndarray
-    a_prev: np.ndarray
-    b_prev: np.ndarray
-    a_next: np.ndarray
-    b_next: np.ndarray
-
-    @property
-    def m(self) -> int:
-        """Number of points."""
-        return self.c.shape[0]
 
 
 CHAINED_MAX = 32

@@ -17,14 +17,11 @@ Units: limit units throughout (both balls radius 1, see :mod:`planner.limits`).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-if TYPE_CHECKING:
-    from .segment_qp import Packed
+from .segment_data import Packed
 
 FEASIBILITY = 1e-9
 """Limit units (5 pm at a 5 mm limit): the most an accepted answer may exceed any
