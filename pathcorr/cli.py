@@ -5,7 +5,8 @@ range-checked by the parser (exit 2 with its usage line); every place a command 
 checked before its work starts (:mod:`pathcorr.places`). Exit codes: 0 done; 1 an error of
 the project (:class:`PathcorrError`) or of the system (a file, a socket), printed as one line;
 2 a bad argument; 130 interrupted (Ctrl-C); 141 the output was closed early (``| head``);
-commands document their own further codes (``recompute``: 3).
+commands document their own further codes (``recompute``: 3; ``run``: 4 when a robot with
+``on_reject = "stop"`` got rejected rows or rows out of tolerance).
 """
 
 from __future__ import annotations
@@ -51,7 +52,8 @@ def _run(args: argparse.Namespace) -> int:
     from pathcorr.cell.loader import load_cell
     from pathcorr.places import check_file
     from pathcorr.simulation.job import run_job
-    from pathcorr.simulation.job_report import run_json, run_text
+    from pathcorr.simulation.job_report import outcomes, run_json, run_text
+    from planner.outcome import STOP_EXIT
 
     cell = load_cell(args.cell)
     if args.json:
@@ -69,6 +71,11 @@ def _run(args: argparse.Namespace) -> int:
         print(f"\nnot archived: points {', '.join(untrained)} are untrained")
     elif archive is not None:
         print(f"\n{_archive_job(result, archive)}")
+    stopped = [o.program for o in outcomes(result) if o.stop]
+    if stopped:
+        print(f"pathcorr: stop: {', '.join(stopped)}: a robot with on_reject = stop got rejected rows or "
+              f"rows out of tolerance (exit {STOP_EXIT})", file=sys.stderr)
+        return STOP_EXIT
     return 0
 
 

@@ -12,6 +12,7 @@ from pathcorr.geometry import correction_to_mm_deg, dof_indices
 from pathcorr.simulation.job import JobResult, Score
 from pathcorr.stats import rms
 from pathcorr.texttables import table
+from planner.outcome import ProgramOutcome, outcome_lines, program_outcome
 
 RUN_JSON_FORMAT = "pathcorr-run/1"
 
@@ -93,6 +94,15 @@ def _status_counts(table) -> str:
     return " ".join(f"{k} {v}" for k, v in sorted(counts.items()))
 
 
+def outcomes(result: JobResult) -> list[ProgramOutcome]:
+    """What each application program's robot gets, row by row (:mod:`planner.outcome`)."""
+    out = []
+    for program in result.cell.applications:
+        robot = result.cell.robot(program.robot)
+        out.append(program_outcome(result.run.tables[program.name], robot.process_tolerance, robot.on_reject))
+    return out
+
+
 def robot_table(result: JobResult) -> str:
     """One row per application program: statuses, predicted 1-sigma and the applied error."""
     rows = []
@@ -105,8 +115,11 @@ def robot_table(result: JobResult) -> str:
                      _status_counts(tab), rms(sigma) * 1e3, rms(err) * 1e3,
                      float(err.max() * 1e3) if len(err) else float("nan"),
                      result.cell.robot(program.robot).process_tolerance * 1e3])
-    return table(["program", "robot", "frame", "vendor", "points", "statuses",
-                  "1-sigma [mm]", "applied error RMS [mm]", "max [mm]", "tolerance [mm]"], rows)
+    listing = [line for o in outcomes(result) for line in outcome_lines(o)]
+    return "\n".join([
+        table(["program", "robot", "frame", "vendor", "points", "statuses", "1-sigma [mm]",
+               "applied error RMS [mm]", "max [mm]", "1-sigma tolerance [mm]"], rows),
+        "", "what each robot gets:", *listing])
 
 
 def run_text(result: JobResult) -> str:
@@ -173,7 +186,7 @@ def run_json(result: JobResult) -> dict:
         })
     est = result.run.estimate
     robots = {}
-    for program in result.cell.applications:
+    for program, o in zip(result.cell.applications, outcomes(result), strict=True):
         t = result.run.tables[program.name]
         rows = t.vendor_rows()
         for row, e, need in zip(rows, result.applied[program.name],
@@ -181,7 +194,14 @@ def run_json(result: JobResult) -> dict:
             row["truth_wobj_mm_deg"] = _mm_deg(need)
             applied = np.all(np.isfinite(e))
             row["applied_error_mm"] = float(np.linalg.norm(e) * 1e3) if applied else None
-        robots[program.name] = {"robot": t.robot, "frame": t.frame, "vendor": t.vendor, "rows": rows}
+        robots[program.name] = {
+            "robot": t.robot, "frame": t.frame, "vendor": t.vendor, "on_reject": o.on_reject,
+            "tolerance_mm": o.tolerance_mm, "stop": o.stop,
+            "attention": {"clipped": [{"point": n, "limit": lim, "by": v} for n, lim, v in o.clipped],
+                          "rejected": list(o.rejected), "flagged": list(o.flagged), "held": list(o.held),
+                          "predicted": list(o.predicted),
+                          "out_of_tolerance": [{"point": n, "sigma_mm": s} for n, s in o.out_of_tolerance]},
+            "rows": rows}
     return {
         "format": RUN_JSON_FORMAT,
         "software": f"pathcorr {__version__}",
