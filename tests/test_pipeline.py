@@ -117,13 +117,13 @@ def test_cli_run_same_seed_same_report(capsys):
     assert capsys.readouterr().out == a
 
 
-def test_run_reports_its_consistency(default_run):
+def test_run_reports_its_consistency(default_job):
     from pathcorr.simulation.job_report import run_json, run_text
 
-    c = default_run.run.consistency
+    c = default_job.run.consistency
     assert c is not None and not c.flagged and c.dof > 0
-    assert f"consistency: {c.message}" in run_text(default_run)
-    block = json.loads(json.dumps(run_json(default_run)))["estimate"]["consistency"]
+    assert f"consistency: {c.message}" in run_text(default_job)
+    block = json.loads(json.dumps(run_json(default_job)))["estimate"]["consistency"]
     assert block["flagged"] is False and block["dof"] == c.dof and block["action"] == "none"
     assert set(block["per_kind"]) == {"step", "lap", "fillet"}
     assert block["scale"] == pytest.approx(np.sqrt(c.nis / c.dof))

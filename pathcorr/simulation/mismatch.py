@@ -63,6 +63,10 @@ class NoisierFeatures:
             out[ok] = move_profiles(profiles[ok], batch.values[batch.ok, :2], delta)
         return out
 
+    def __getattr__(self, name: str):
+        # everything else (the motion plan, the truth) is the wrapped sensor's
+        return getattr(self.sensor, name)
+
     def training_profile(self, point: int, offset: np.ndarray) -> np.ndarray:
         profile = self.sensor.training_profile(point, offset)
         return self._noisier(np.array([point]), profile[None])[0]
