@@ -180,7 +180,8 @@ def correction_summary(eq8: np.ndarray) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------- cells
 def write_cell(archive: ArchiveStore, cell: CellRecord) -> str:
-    """Archive a cell file once; its id (``c0001``...). The same text again gives the same id.
+    """Archive a cell file once; its id (``c0001``...). The same text again gives the same id,
+    also to writers archiving it at the same time (the store's ``unique`` write).
 
     One archive holds one cell: a cell of another name is refused.
     """
@@ -194,7 +195,7 @@ def write_cell(archive: ArchiveStore, cell: CellRecord) -> str:
             return head.name
     text = np.frombuffer(cell.text.encode("utf-8"), dtype=np.uint8)
     node = Node({"text": text}, {"name": cell.name, "source": cell.source, "sha256": cell.sha256})
-    return archive.write_new_node("cells", "c", node)
+    return archive.write_new_node("cells", "c", node, unique="sha256")  # once, even if written concurrently
 
 
 def read_cell(archive: ArchiveStore, cell_id: str) -> CellRecord:

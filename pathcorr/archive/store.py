@@ -21,11 +21,12 @@ the node and the array.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
-import re
+import os
+import time
 import uuid
-from collections.abc import Collection, Iterable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Awaitable, Callable, Collection, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -39,92 +40,35 @@ from zarr.storage import FsspecStore, LocalStore
 from pathcorr.errors import ArchiveError, unknown_choice
 
 from .arrays import array_metadata, chunk_key, compressed, crc, decode_raw, metadata_doc, prepare
+from .integrity import (
+    COMPLETE_ATTR,
+    FORMAT_ATTR,
+    FORMAT_VERSION,
+    WRITER_ATTR,
+    completion_record,
+    earlier_claim,
+    record_problem,
+    sweep_partials,
+    version_problem,
+)
+from .nodes import (
+    COMPLETE,
+    DAMAGED,
+    INCOMPLETE,
+    PARTIAL,
+    RESERVED_PREFIX,
+    Head,
+    Node,
+    check_name,
+    jsonable,
+)
+from .nodes import NodeExists as _NodeExists
+from .nodes import doc_key as _key
+from .nodes import group_doc as _group_doc
 
-FORMAT_ATTR = "pathcorr_archive_format"
-"""Root attribute holding the version of pathcorr's archive layout."""
-FORMAT_VERSION = 1
-"""The layout version this code writes and reads."""
-COMPLETE_ATTR = "pathcorr_complete"
-"""Group attribute written last: the completion record ``{"arrays": {name: spec}}``."""
-WRITER_ATTR = "pathcorr_writer"
-"""Group attribute: the random token of the writer that claimed the node."""
-RESERVED_PREFIX = "pathcorr_"
-"""Attribute keys with this prefix belong to the store, not to records."""
-
-COMPLETE, INCOMPLETE, DAMAGED = "complete", "incomplete", "damaged"
-"""The states of a node."""
-
-NAME_RULE = "1-128 letters, digits, '_', '.' or '-', starting with a letter or digit"
-_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
-_PARTIAL = ".partial"  # suffix of LocalStore's temporary files (left behind by a killed writer)
 _ERRORS = (OSError, ValueError, KeyError, TypeError, IndexError, RuntimeError)
 """What zarr, numcodecs, json and the stores raise on bad data (wrapped into ArchiveError)."""
 _CONCURRENCY = 64
-
-
-@dataclass(frozen=True, eq=False)
-class Node:
-    """What one archive group holds: named arrays and JSON attributes.
-
-    ``arrays``: numbers or booleans of any shape (strings belong in ``attrs``). ``attrs``:
-    plain JSON; they are read back as JSON types (tuples come back as lists). Keys starting
-    with :data:`RESERVED_PREFIX` are the store's.
-    """
-
-    arrays: Mapping[str, np.ndarray] = field(default_factory=dict)
-    attrs: Mapping[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class Head:
-    """A node as its group metadata alone describes it.
-
-    ``status`` is :data:`COMPLETE`, :data:`INCOMPLETE` (its writer has not finished or was
-    killed) or :data:`DAMAGED` (``problem`` says why). ``arrays`` maps each array name of a
-    complete node to its completion record ``{"shape", "dtype", "crc32"}``.
-    """
-
-    path: str
-    status: str
-    attrs: Mapping[str, Any]
-    arrays: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
-    problem: str = ""
-
-    @property
-    def name(self) -> str:
-        """The last segment of the node's path."""
-        return self.path.rsplit("/", 1)[-1]
-
-
-class _NodeExists(ArchiveError):
-    """A node to be written exists already (nothing archived is ever overwritten)."""
-
-
-def check_name(name: object, what: str) -> str:
-    """``name`` if it is a valid node or array name; otherwise :class:`ArchiveError`."""
-    if not isinstance(name, str) or not _NAME.fullmatch(name) or name.endswith(_PARTIAL):
-        raise ArchiveError(f"{what} {name!r} is not a valid archive name: {NAME_RULE}")
-    return name
-
-
-def jsonable(value: Any, what: str) -> Any:
-    """``value`` as plain JSON (what reading it back gives); :class:`ArchiveError` if it is not."""
-    try:
-        return json.loads(json.dumps(value, allow_nan=False))
-    except (TypeError, ValueError) as exc:
-        raise ArchiveError(
-            f"{what} is not plain JSON ({exc}); use str, int, finite float, bool, None, lists and "
-            "dicts with str keys"
-        ) from exc
-
-
-def _key(path: str) -> str:
-    return f"{path}/zarr.json" if path else "zarr.json"
-
-
-def _group_doc(attrs: Mapping[str, Any]) -> Buffer:
-    doc = {"zarr_format": 3, "node_type": "group", "attributes": dict(attrs)}
-    return default_buffer_prototype().buffer.from_bytes(json.dumps(doc, allow_nan=False).encode())
 
 
 def _make_store(url: str | Path | Store, read_only: bool) -> tuple[Store, str]:
@@ -200,7 +144,7 @@ class ArchiveStore:
         """Names directly under ``path`` (no metadata documents, no temporary files)."""
         try:
             return [n async for n in self._store.list_dir(path)
-                    if n != "zarr.json" and not n.endswith(_PARTIAL)]
+                    if n != "zarr.json" and not n.endswith(PARTIAL)]
         except FileNotFoundError:
             return []
         except _ERRORS as exc:
@@ -220,11 +164,18 @@ class ArchiveStore:
         if COMPLETE_ATTR not in attrs:
             return Head(path, INCOMPLETE, user, problem="its writer did not finish")
         record = attrs[COMPLETE_ATTR]
-        arrays = record.get("arrays") if isinstance(record, dict) else None
-        if not (isinstance(arrays, dict) and all(
-                isinstance(s, dict) and {"shape", "dtype", "crc32"} <= s.keys() for s in arrays.values())):
-            return Head(path, DAMAGED, user, problem="its completion record is malformed")
-        return Head(path, COMPLETE, user, arrays)
+        problem = record_problem(record, attrs)
+        if problem is None:  # every child written with the node must still be there, complete
+            children = record.get("children", [])
+            for child, head in zip(children, await asyncio.gather(
+                    *(self._head(f"{path}/{c}") for c in children)), strict=True):
+                if head is None or head.status != COMPLETE:
+                    problem = (f"its child node {child} (listed in its completion record) is "
+                               + ("missing" if head is None else f"{head.status}: {head.problem}"))
+                    break
+        if problem is not None:
+            return Head(path, DAMAGED, user, problem=problem)
+        return Head(path, COMPLETE, user, record["arrays"])
 
     async def _heads(self, parent: str) -> tuple[Head, ...]:
         names = sorted(set(await self._entries(parent)))
@@ -308,11 +259,24 @@ class ArchiveStore:
             await asyncio.to_thread(lambda: [set_sync(k, prototype.buffer.from_bytes(v)) for k, v in items])
 
     # ------------------------------------------------------------------ writing
-    def write_node(self, path: str, node: Node, children: Mapping[str, Node] | None = None) -> None:
+    def sweep(self) -> tuple[Path, ...]:
+        """Remove the old temporary files killed writers left (directory archives only: other
+        stores write whole objects); the files removed. Done by :func:`open_archive` for writing."""
+        store = self._store
+        while not isinstance(store, LocalStore) and isinstance(getattr(store, "_store", None), Store):
+            store = store._store  # a WrapperStore
+        if not isinstance(store, LocalStore) or not self.writable:
+            return ()
+        return sweep_partials(Path(store.root), time.time())
+
+    def write_node(self, path: str, node: Node, children: Mapping[str, Node] | None = None,
+                   vet: Callable[[], Awaitable[str | None]] | None = None) -> str | None:
         """Write a new node at ``path`` and its ``children`` (paths relative to it), then complete it.
 
         Raises :class:`ArchiveError` if anything exists at ``path`` already: archived data is
         never overwritten. A failure midway leaves the node incomplete, never half-visible.
+        ``vet``, awaited right after the claim, may name an equal node written by another
+        writer instead: then this writer withdraws its claim and returns that name (else None).
         """
         if not self.writable:
             raise ArchiveError(f"{self.label}: the archive is open read-only; cannot write {path}")
@@ -324,21 +288,34 @@ class ArchiveStore:
                 check_name(part, f"{path}: child node name")
             parts[rel] = self._validated(f"{path}/{rel}", child)
         try:
-            sync(self._write(path, parts))
+            return sync(self._write(path, parts, vet))
         except _ERRORS as exc:
             raise ArchiveError(f"{self.label}: {path}: writing failed, the node stays incomplete "
                                f"({type(exc).__name__}: {exc})") from exc
 
-    def write_new_node(self, parent: str, prefix: str, node: Node, width: int = 4) -> str:
-        """Write ``node`` under ``parent`` with the next free name ``<prefix><n>``; return it."""
+    def write_new_node(self, parent: str, prefix: str, node: Node, width: int = 4,
+                       unique: str | None = None) -> str:
+        """Write ``node`` under ``parent`` with the next free name ``<prefix><n>``; return it.
+
+        ``unique``: an attribute of the node (e.g. ``"sha256"``); if a complete node under
+        ``parent`` has the same value, its name is returned and nothing is written. Concurrent
+        writers of the same value store it once: each claims a name, then the lowest claim of
+        that value wins and the others withdraw theirs (:func:`integrity.earlier_claim`).
+        """
+        if unique is not None:
+            value = node.attrs[unique]
+            for head in self.heads(parent):
+                if head.status == COMPLETE and head.attrs.get(unique) == value:
+                    return head.name
         for _ in range(100):
             taken = sync(self._entries(parent))
             numbers = [int(n[len(prefix):]) for n in taken
                        if n.startswith(prefix) and n[len(prefix):].isdigit()]
             name = f"{prefix}{max(numbers, default=0) + 1:0{width}d}"
+            vet = None if unique is None else (
+                lambda name=name: earlier_claim(lambda: self._heads(parent), name, unique, value))
             try:
-                self.write_node(f"{parent}/{name}", node)
-                return name
+                return self.write_node(f"{parent}/{name}", node, vet=vet) or name
             except _NodeExists:
                 continue  # another writer took this name meanwhile
         raise ArchiveError(f"{self.label}: no free name {prefix}<n> under {parent} after 100 tries")
@@ -351,11 +328,19 @@ class ArchiveStore:
                                f"{RESERVED_PREFIX!r}")
         return arrays, jsonable(dict(node.attrs), f"{path}: attributes")
 
-    async def _write(self, path: str, parts: dict[str, tuple[dict[str, np.ndarray], dict]]) -> None:
+    async def _write(self, path: str, parts: dict[str, tuple[dict[str, np.ndarray], dict]],
+                     vet: Callable[[], Awaitable[str | None]] | None = None) -> str | None:
         arrays, attrs = parts[""]
         attrs = {**attrs, WRITER_ATTR: uuid.uuid4().hex}
         await self._ensure_parents(path)
         await self._claim(path, attrs)
+        other = None if vet is None else await vet()
+        if other is not None:  # withdraw our claim (only its document exists): the other is the node
+            await self._store.delete(_key(path))
+            if isinstance(self._store, LocalStore):
+                with contextlib.suppress(OSError):
+                    os.rmdir(self._store.root / path)
+            return other
         packed = {n: a for n, a in arrays.items() if compressed(a.shape, a.dtype)}
         if packed:
             nodes = {f"{path}/{n}": array_metadata(a) for n, a in packed.items()}
@@ -373,9 +358,11 @@ class ArchiveStore:
                                 for n, a in raw.items() if a.size])
         await asyncio.gather(*(self._write(f"{path}/{rel}", {"": part})
                                for rel, part in parts.items() if rel))
-        record = {n: {"shape": list(a.shape), "dtype": a.dtype.name, "crc32": crc(a)}
-                  for n, a in arrays.items()}
-        await self._store.set(_key(path), _group_doc({**attrs, COMPLETE_ATTR: {"arrays": record}}))
+        specs = {n: {"shape": list(a.shape), "dtype": a.dtype.name, "crc32": crc(a)}
+                 for n, a in arrays.items()}
+        record = completion_record(specs, attrs, [rel for rel in parts if rel])
+        await self._store.set(_key(path), _group_doc({**attrs, COMPLETE_ATTR: record}))
+        return None
 
     async def _ensure_parents(self, path: str) -> None:
         segments = path.split("/")[:-1]
@@ -423,9 +410,9 @@ class ArchiveStore:
         if version is None:
             raise ArchiveError(f"{self.label}: a zarr group but not a pathcorr archive (no "
                                f"attribute {FORMAT_ATTR})")
-        if version != FORMAT_VERSION:
-            raise ArchiveError(f"{self.label}: unknown archive format version {version!r}; "
-                               f"this pathcorr reads version {FORMAT_VERSION}")
+        problem = version_problem(version)
+        if problem is not None:
+            raise ArchiveError(f"{self.label}: {problem}")
 
 
 ARCHIVE_MODES = ("r", "a")
@@ -445,4 +432,6 @@ def open_archive(url: str | Path | Store, mode: str = "r") -> ArchiveStore:
         sync(archive._check_root(create=mode == "a"))
     except _ERRORS as exc:
         raise ArchiveError(f"{archive.label}: cannot open ({type(exc).__name__}: {exc})") from exc
+    if mode == "a":
+        archive.sweep()
     return archive
