@@ -85,13 +85,13 @@ def _number(name: str) -> int:
 
 
 async def earlier_claim(heads: Callable[[], Awaitable[Sequence[Head]]], mine: str, key: str, value: Any,
-                        wait: float = WAIT_FOR_WRITER) -> str | None:
+                        wait: float | None = None) -> str | None:
     """After claiming the node ``mine`` (``<prefix><n>``) whose attribute ``key`` is ``value``:
     the name of an earlier-numbered node of the same value that is complete, or completes
-    within ``wait`` s if in progress; None if ours is the first one alive. ``heads()`` lists
+    within ``wait`` s (default :data:`WAIT_FOR_WRITER`) if in progress; None if ours is the first one alive. ``heads()`` lists
     the siblings (incomplete ones carry the attributes of their claim)."""
     number, dead = _number(mine), set()
-    deadline = time.monotonic() + wait
+    deadline = time.monotonic() + (WAIT_FOR_WRITER if wait is None else wait)
     while True:
         earlier = [h for h in await heads() if h.name not in dead and h.status != DAMAGED
                    and _number(h.name) < number and h.attrs.get(key) == value]
