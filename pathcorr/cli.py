@@ -134,7 +134,8 @@ def _recompute(args: argparse.Namespace) -> int:
             bar.update(done - bar.n)
 
         report = recompute(args.archive, client, training_id=args.training, settings=settings, out=args.out,
-                           run_ids=args.runs, progress=progress)
+                           run_ids=args.runs, progress=progress, wait=args.wait,
+                           say=lambda message: print(f"pathcorr: {message}", file=sys.stderr, flush=True))
     print(recompute_text(report))
     return RUNS_FAILED if report.failed else 0
 
@@ -278,9 +279,11 @@ def _build_parser() -> argparse.ArgumentParser:
                     "planning settings, on dask; write them beside the originals (results "
                     "'recomputed.<training>.<settings digest>' of each run, or runs of --out) and print "
                     "old vs new per run and per robot and point.",
-        epilog=f"Exit codes: 0 every run recomputed; {RUNS_FAILED} some runs failed (each named in its "
-               "line with the reason, e.g. a corrupt array; the others are recomputed and written); 1 an "
-               "error before any run (unreadable archive, bad settings file, unknown run or training).")
+        epilog=f"Exit codes: 0 every run recomputed (or already recomputed, identical); {RUNS_FAILED} some "
+               "runs failed (each named in its line with the reason, e.g. a corrupt array or a different "
+               "result under the same name; the others are recomputed and written); 1 an error before any "
+               "run (unreadable archive, bad settings file, unknown run or training, no worker within "
+               "--wait).")
     rec.add_argument("archive", metavar="ARCHIVE",
                      help="archive directory or store URL (the workers open it too)")
     rec.add_argument("--training", default=None, metavar="ID",
@@ -296,6 +299,11 @@ def _build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--scheduler", default=None, metavar="tcp://host:port",
                      help="use this dask scheduler instead of a local cluster")
     rec.add_argument("--runs", nargs="+", default=None, metavar="ID", help="only these runs (default: all)")
+    from pathcorr.recompute import WAIT
+
+    rec.add_argument("--wait", type=float, default=WAIT, metavar="S",
+                     help=f"wait up to S s for a first worker on a scheduler that has none, saying so "
+                          f"(default {WAIT:g})")
     rec.set_defaults(func=_recompute)
     serve = sub.add_parser("serve", help="serve the robot interface (TCP, and a serial line if given) "
                                          "for the cell, with the simulator as the sensor")

@@ -24,6 +24,7 @@ from pathcorr.cli import RUNS_FAILED, main
 from pathcorr.errors import ArchiveError
 from pathcorr.recompute.batch import _holds, recompute
 from pathcorr.recompute.core import RecomputeSettings, hold, result_name
+from pathcorr.recompute.worker import IDENTICAL
 from pathcorr.simulation.job_archive import archive_job
 from planner.distribute import distribute, plan_cell
 
@@ -167,8 +168,8 @@ def test_out_archive_gets_the_runs_and_the_source_stays_untouched(archive, tmp_p
 def test_selection_errors_and_results_never_overwritten(archive, clusters):
     report = recompute(str(archive), clusters[1], run_ids=["r3", "r1"])
     assert [line.run_id for line in report.lines] == ["r1", "r3"] and not report.failed
-    again = recompute(str(archive), clusters[1], run_ids=["r1"])
-    assert again.failed[0].run_id == "r1" and f"results/{OWN} exists already" in again.failed[0].error
+    again = recompute(str(archive), clusters[1], run_ids=["r1"])  # the same again: done, not failed
+    assert not again.failed and again.lines[0].note == IDENTICAL and again.identical == again.lines
     with pytest.raises(ArchiveError, match="no run r9; 3 runs"):
         recompute(str(archive), clusters[1], run_ids=["r9"])
     with pytest.raises(ArchiveError, match="trainings/t0099 does not exist"):
@@ -221,3 +222,87 @@ def test_local_process_cluster_gives_the_in_process_results(archive, tmp_path, c
     for run_id in a:
         for k in a[run_id].arrays:
             assert np.array_equal(a[run_id].arrays[k], b[run_id].arrays[k], equal_nan=True), (run_id, k)
+
+
+def _lines(out: str) -> dict[str, str]:
+    return {line.split(":")[0]: line for line in out.splitlines() if line.startswith("run r")}
+
+
+def test_rerunning_a_finished_recompute_is_done_and_only_a_different_result_fails(archive, clusters, capsys):
+    address = clusters[2].scheduler.address
+    assert main(["recompute", str(archive), "--scheduler", address]) == 0
+    capsys.readouterr()
+    written = _results(archive, OWN)
+    assert main(["recompute", str(archive), "--scheduler", address]) == 0
+    out = capsys.readouterr().out
+    assert all(_lines(out)[f"run r{i}"] == f"run r{i}: {IDENTICAL}" for i in (1, 2, 3))
+    assert "3 runs recomputed, 0 failed; 3 of those recomputed already (identical results there)" in out
+    again = _results(archive, OWN)
+    for run_id in written:  # nothing was written over
+        assert written[run_id].attrs == again[run_id].attrs
+    # A different result under the same name (here: r2's eq8 moved by 1 nm) is an error, r2's only.
+    from pathcorr.archive import add_result
+    from pathcorr.archive.store import Node
+
+    old = written["r2"]
+    shutil.rmtree(archive / f"runs/r2/results/{OWN}")
+    add_result(open_archive(archive, mode="a"), "r2", OWN,
+               Node({**old.arrays, "eq8": old.arrays["eq8"] + 1e-9}, old.attrs))
+    assert main(["recompute", str(archive), "--scheduler", address]) == RUNS_FAILED
+    out = capsys.readouterr().out
+    assert _lines(out)["run r2"] == (
+        f"run r2: failed: archive {archive}: runs/r2/results/{OWN} exists already with a different result "
+        f"(runs/r2/results/{OWN}: array 'eq8' differs); results are never overwritten: recompute under "
+        "other settings or --out")
+    assert _lines(out)["run r1"] == f"run r1: {IDENTICAL}" and "Traceback" not in out
+
+
+def test_a_retried_write_that_finds_its_own_results_counts_them_as_done(archive):
+    """What dask does after losing a worker mid-batch: the batch's tasks run again, and the
+    write finds the runs the first attempt wrote (here r1) identical, and writes the others."""
+    from pathcorr.recompute.batch import _holds
+    from pathcorr.recompute.worker import Job, compute_batch, view_batch, write_batch
+
+    job = Job(str(archive), None, RecomputeSettings(), OWN)
+    first = compute_batch(job, ("r1",))
+    write_batch(job, first, _holds(open_archive(archive), view_batch(first), {}))
+    retry = compute_batch(job, ("r1", "r2"))
+    lines, stats, _ = write_batch(job, retry, _holds(open_archive(archive), view_batch(retry), {}))
+    assert [(line.run_id, line.error, line.note) for line in lines] == [("r1", "", IDENTICAL), ("r2", "", "")]
+    assert all(s.runs.tolist() == [2] * len(s.names) for s in stats.values())
+    assert set(r for r, v in _results(archive, OWN).items() if v is not None) == {"r1", "r2"}
+
+
+def test_rerunning_into_an_out_archive_is_done_and_copies_nothing_twice(archive, tmp_path, clusters):
+    out = tmp_path / "out.zarr"
+    first = recompute(str(archive), clusters[1], training_id="t0002", out=str(out))
+    again = recompute(str(archive), clusters[1], training_id="t0002", out=str(out))
+    assert not first.failed and not first.identical
+    assert not again.failed and [line.note for line in again.lines] == [IDENTICAL] * 3
+    target = open_archive(out)
+    assert [h.name for h in target.heads("trainings")] == ["t0001"]
+    assert [h.name for h in target.heads("cells")] == ["c0001"]
+
+
+def test_a_deleted_pipeline_result_fails_its_run_only(archive, clusters, capsys):
+    shutil.rmtree(archive / f"runs/r1/results/{PIPELINE}")
+    assert main(["recompute", str(archive), "--scheduler", clusters[1].scheduler.address]) == RUNS_FAILED
+    out = capsys.readouterr().out
+    assert _lines(out)["run r1"] == (f"run r1: failed: archive {archive}: runs/r1 is damaged: its child node "
+                                     f"results/{PIPELINE} (listed in its completion record) is missing")
+    assert "2 runs recomputed, 1 failed" in out
+    assert _results(archive, OWN)["r1"] is None and _results(archive, OWN)["r2"] is not None
+
+
+def test_a_scheduler_without_workers_is_said_and_times_out(archive, capsys):
+    with LocalCluster(n_workers=0, processes=False, protocol="tcp", host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0") as empty:  # a scheduler on this host, no worker
+        code = main(["recompute", str(archive), "--scheduler", empty.scheduler_address, "--wait", "1"])
+    captured = capsys.readouterr()
+    assert code == 1 and "Traceback" not in captured.err
+    said, error = captured.err.strip().splitlines()[-2:]
+    address = empty.scheduler_address
+    assert said == f"pathcorr: waiting up to 1 s for a dask worker to join the scheduler {address} (--wait)"
+    assert error.startswith(f"pathcorr: error: no dask worker joined the scheduler {address} within 1 s "
+                            "(--wait); nothing was recomputed")
+    assert all(v is None for v in _results(archive, OWN).values())

@@ -350,6 +350,12 @@ def _run_path(archive: ArchiveStore, run_id: str, known: bool = True) -> str:
     return path
 
 
+def record_nodes(rec: RunRecord | TrainingRecord) -> tuple[Node, dict[str, Node]]:
+    """The node a run or training record is written as, and its child nodes (a run's results,
+    keyed ``results/<name>``): what comparing with an archived one needs."""
+    return _run_node(rec) if isinstance(rec, RunRecord) else (_training_node(rec), {})
+
+
 def write_run(archive: ArchiveStore, run: RunRecord) -> None:
     """Archive a run with its results; an existing run id is refused (never overwritten).
 

@@ -145,5 +145,7 @@ def recompute_text(report: RecomputeReport) -> str:
     rate = len(done) / max(report.wall, 1e-9)
     out.append(f"worker time: read {t.read:.2f} s, compute {t.compute:.2f} s, write {t.write:.2f} s "
                f"(CPU {t.cpu:.2f} s); wall {report.wall:.2f} s ({rate:.1f} runs/s)")
-    out.append(f"{len(done)} runs recomputed, {len(report.failed)} failed")
+    same = len(report.identical)
+    out.append(f"{len(done)} runs recomputed, {len(report.failed)} failed"
+               + (f"; {same} of those recomputed already (identical results there)" if same else ""))
     return "\n".join(out)

@@ -40,11 +40,14 @@ from pathcorr.archive import (
     write_cell,
     write_training,
 )
+from pathcorr.archive.records import record_nodes
 from pathcorr.archive.results import PIPELINE, read_tables
 from pathcorr.archive.store import check_name
 from pathcorr.errors import ArchiveError, PathcorrError
+from pathcorr.recompute import WAIT
 from pathcorr.recompute.core import PointStats, RecomputeSettings, hold, result_name
-from pathcorr.recompute.worker import Job, RunLine, Timings, compute_batch, view_batch, write_batch
+from pathcorr.recompute.rerun import find_same
+from pathcorr.recompute.worker import IDENTICAL, Job, RunLine, Timings, compute_batch, view_batch, write_batch
 from planner.table import CorrectionTable
 
 BATCH = 8
@@ -70,6 +73,11 @@ class RecomputeReport:
     def failed(self) -> tuple[RunLine, ...]:
         """The runs that could not be recomputed or written."""
         return tuple(line for line in self.lines if line.error)
+
+    @property
+    def identical(self) -> tuple[RunLine, ...]:
+        """The runs whose result was there already, identical (done: a retried task, a rerun)."""
+        return tuple(line for line in self.lines if not line.error and line.note.startswith(IDENTICAL))
 
 
 def _select(archive: ArchiveStore, run_ids: Iterable[str] | None
@@ -97,6 +105,25 @@ def _select(archive: ArchiveStore, run_ids: Iterable[str] | None
     return selected, order, failed, skipped
 
 
+def wait_for_workers(client: Any, wait: float = WAIT, say: Callable[[str], None] | None = None) -> int:
+    """The number of workers of ``client``'s scheduler; if there are none, says so (``say``)
+    and waits up to ``wait`` s for one. Raises :class:`PathcorrError` when none came: a
+    scheduler without workers would otherwise hold the tasks for ever."""
+    workers = len(client.scheduler_info(n_workers=-1)["workers"])
+    if workers:
+        return workers
+    address = client.scheduler.address
+    if say is not None:
+        say(f"waiting up to {wait:g} s for a dask worker to join the scheduler {address} (--wait)")
+    try:
+        client.wait_for_workers(1, timeout=wait)
+    except TimeoutError as exc:
+        raise PathcorrError(f"no dask worker joined the scheduler {address} within {wait:g} s (--wait); "
+                            f"nothing was recomputed. Start one there ('dask worker {address} --nworkers 2 "
+                            "--host 127.0.0.1') or use a local cluster (--workers N)") from exc
+    return max(1, len(client.scheduler_info(n_workers=-1)["workers"]))
+
+
 def _prepare_out(archive: ArchiveStore, out: str, order: list[str],
                  training_id: str | None) -> dict[str, str]:
     """Copy the cells and trainings the runs need into ``out``; source id -> id in ``out``."""
@@ -107,7 +134,8 @@ def _prepare_out(archive: ArchiveStore, out: str, order: list[str],
     cells = {heads[r].get("cell_id") for r in order} | {rec.cell_id for rec in records.values()}
     ids = {c: write_cell(target, read_cell(archive, c)) for c in sorted(cells - {None})}
     for t, rec in records.items():
-        ids[t] = write_training(target, replace(rec, cell_id=ids.get(rec.cell_id)))
+        copy = replace(rec, cell_id=ids.get(rec.cell_id))
+        ids[t] = find_same(target, "trainings", record_nodes(copy)[0]) or write_training(target, copy)
     return ids
 
 
@@ -136,7 +164,8 @@ def _holds(archive: ArchiveStore, views: Iterable[tuple], finals: dict[str, dict
 def recompute(archive_url: str, client: Any, *, training_id: str | None = None,
               settings: RecomputeSettings | None = None, out: str | None = None,
               run_ids: Iterable[str] | None = None, batch: int = BATCH,
-              progress: Callable[[int, int], None] | None = None) -> RecomputeReport:
+              progress: Callable[[int, int], None] | None = None, wait: float = WAIT,
+              say: Callable[[str], None] | None = None) -> RecomputeReport:
     """Recompute the runs of the archive at ``archive_url`` on the dask ``client``.
 
     ``training_id``: an archived training for every run (default: each run's own);
@@ -144,8 +173,11 @@ def recompute(archive_url: str, client: Any, *, training_id: str | None = None,
     write the runs into that archive instead of results :func:`result_name` beside the
     originals; ``run_ids``: only these (default: every complete run). Workers open the
     archives by these URLs. ``progress(done, total)`` is called after each batch (runs).
-    Raises :class:`ArchiveError` for an unknown run or training; a run that fails is
-    reported in its :class:`RunLine`.
+    ``wait``, ``say``: see :func:`wait_for_workers`. A run whose result is there already,
+    identical (a retried task, a rerun), is done, with the note
+    :data:`pathcorr.recompute.worker.IDENTICAL`; a different one under the same name fails.
+    Raises :class:`ArchiveError` for an unknown run or training, :class:`PathcorrError` if no
+    worker comes; a run that fails is reported in its :class:`RunLine`.
     """
     from distributed import as_completed
 
@@ -159,7 +191,7 @@ def recompute(archive_url: str, client: Any, *, training_id: str | None = None,
     out_ids = _prepare_out(archive, out, order, training_id) if out and order else {}
     job = Job(str(archive_url), training_id, settings, result_name(training_id, settings), out, out_ids)
     batches = [tuple(order[i:i + batch]) for i in range(0, len(order), batch)]
-    window = 2 * max(1, len(client.scheduler_info()["workers"])) + 1  # batches kept on the workers
+    window = 2 * (wait_for_workers(client, wait, say) if batches else 1) + 1  # batches kept on the workers
     lines = {line.run_id: line for line in failed}
     stats: dict[tuple, PointStats] = {}
     finals: dict[str, dict[str, CorrectionTable]] = {}

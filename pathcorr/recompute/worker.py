@@ -21,8 +21,10 @@ compiled up front, :func:`pathcorr.recompute.core.plan_for`), the :class:`Contex
 :data:`CACHED` per kind), so a long-lived worker builds them once. Two workers never share
 one: the caches are thread-local, and the planner's compiled QPs are not thread-safe.
 
-A run that fails (a corrupt chunk, a missing training, a write refused) is reported in its
-:class:`RunLine`, naming the run and the array; the other runs of the batch go on.
+A run that fails (a corrupt chunk, a missing training, a different result under its name) is
+reported in its :class:`RunLine`, naming the run and the array; the other runs of the batch
+go on. A run whose result is there already and identical (:mod:`pathcorr.recompute.rerun`:
+a task dask retried after losing a worker, a rerun) is done, noted :data:`IDENTICAL`.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ from pathcorr.archive import (
     read_training,
     write_run,
 )
+from pathcorr.archive.nodes import NodeExists
+from pathcorr.archive.records import record_nodes
 from pathcorr.archive.results import OUTCOME_ARRAYS, PIPELINE, PREVIOUS_RUN, outcome_result
 from pathcorr.archive.store import Node
 from pathcorr.cell.loader import parse_cell
@@ -64,6 +68,7 @@ from pathcorr.recompute.core import (
     recompute_run,
     summarise,
 )
+from pathcorr.recompute.rerun import archived_difference
 from planner.table import CorrectionTable
 
 RUN_ARRAYS = ("features", "ok", "rms", "robot_offset", "eq8")
@@ -240,22 +245,42 @@ def view_batch(batch: tuple[tuple[_Done, ...], Timings]) -> tuple[tuple[str, str
     return tuple(out)
 
 
-def _write(job: Job, d: _Done, new: Recomputed, previous: str | None) -> None:
+IDENTICAL = "already recomputed (identical)"
+"""The note of a run whose result was there already, identical (a retried task, a rerun)."""
+
+
+def _write(job: Job, d: _Done, new: Recomputed, previous: str | None) -> str:
+    """Write the run's recomputation; "" if written, :data:`IDENTICAL` if the same result was
+    there already. A different result under the same name is an :class:`ArchiveError`."""
     training_id = d.key[2]
     attrs = {"recompute": {"archive": job.archive, "training_id": training_id, "name": job.name,
                            **job.settings.as_json()}}
     if job.out is None:
-        add_result(_archive(job.archive, writable=True), d.run_id, job.name, outcome_result(
-            new.estimate, new.tables, eq7=new.corrections.eq7, eq8=new.corrections.eq8,
-            previous_run=previous, attrs=attrs))
-        return
-    a, at = d.node.arrays, d.node.attrs
-    write_run(_archive(job.out, writable=True), RunRecord(
-        d.run_id, at["time"], at["workobject_id"], tuple(at["point_names"]), a["T_wobj_tcp"],
-        a["trigger_time"], at["motion_time"], None, new.corrections,
-        training_id=job.out_ids[training_id], cell_id=job.out_ids[at["cell_id"]],
-        settings={**at["settings"], **attrs},
-        results={PIPELINE: outcome_result(new.estimate, new.tables, previous_run=previous, attrs=attrs)}))
+        result = outcome_result(new.estimate, new.tables, eq7=new.corrections.eq7, eq8=new.corrections.eq8,
+                                previous_run=previous, attrs=attrs)
+        archive, children = _archive(job.archive, writable=True), {}
+        path = f"runs/{d.run_id}/results/{job.name}"
+        write = lambda: add_result(archive, d.run_id, job.name, result)  # noqa: E731
+    else:
+        a, at = d.node.arrays, d.node.attrs
+        record = RunRecord(
+            d.run_id, at["time"], at["workobject_id"], tuple(at["point_names"]), a["T_wobj_tcp"],
+            a["trigger_time"], at["motion_time"], None, new.corrections,
+            training_id=job.out_ids[training_id], cell_id=job.out_ids[at["cell_id"]],
+            settings={**at["settings"], **attrs},
+            results={PIPELINE: outcome_result(new.estimate, new.tables, previous_run=previous, attrs=attrs)})
+        archive, path = _archive(job.out, writable=True), f"runs/{d.run_id}"
+        result, children = record_nodes(record)
+        write = lambda: write_run(archive, record)  # noqa: E731
+    try:
+        write()
+        return ""
+    except NodeExists:
+        diff = archived_difference(archive, path, result, children)
+    if diff is not None:
+        raise ArchiveError(f"{archive.label}: {path} exists already with a different result ({diff}); "
+                           "results are never overwritten: recompute under other settings or --out")
+    return IDENTICAL
 
 
 def write_batch(job: Job, batch: tuple[tuple[_Done, ...], Timings],
@@ -276,12 +301,13 @@ def write_batch(job: Job, batch: tuple[tuple[_Done, ...], Timings],
         new = replace(d.new, tables={**d.new.tables, **held})
         compared = changes(worker_context(*d.key), d.node.arrays["eq8"], d.old, new)
         try:
-            _write(job, d, new, previous)
+            already = _write(job, d, new, previous)
         except PathcorrError as exc:
             lines.append(RunLine(d.run_id, str(exc)))
             continue
         for c in compared:
             stats.setdefault((c.part, c.robot, c.names), PointStats(c.part, c.robot, c.names)).add(c)
-        lines.append(RunLine(d.run_id, parts=tuple(summarise(c) for c in compared), note=note))
+        lines.append(RunLine(d.run_id, parts=tuple(summarise(c) for c in compared),
+                             note="; ".join(n for n in (already, note) if n)))
     return tuple(lines), stats, batch[1] + Timings(write=time.perf_counter() - start,
                                                    cpu=time.process_time() - cpu)
