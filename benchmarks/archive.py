@@ -9,6 +9,8 @@ run stretched to 200 points without profiles. Medians in ms, candidates interlea
 
 * ``append 42 + profiles`` / ``append 200``: :func:`pathcorr.archive.write_run` of one new run;
 * ``read 42 + profiles`` / ``read 200``: :func:`pathcorr.archive.read_run` of one run;
+* ``open for writing``: :func:`pathcorr.archive.open_archive` with ``mode="a"`` of the
+  archive at its final size, which sweeps killed writers' ``*.partial`` files;
 * ``field across R runs``: :func:`pathcorr.archive.read_field` of ``eq8`` of R runs of 200
   points; ``run-axis array`` is the layout not chosen (one zarr array (R, N, 6), one chunk
   per run, read in one call), for comparison;
@@ -128,7 +130,9 @@ def main(argv: list[str] | None = None) -> None:
             "field": lambda: read_field(archive, "eq8", across),
             "field, npy": lambda: [np.load(root / "npy" / r / "eq8.npy") for r in across],
             "field, run-axis array": lambda: axis[...],
+            "open for writing": lambda: open_archive(root / "archive", mode="a"),
         }, args.repeats)
+        runs = len(list((root / "archive" / "runs").iterdir()))
     rows = [("append one run, 42 points + profiles", "append 42 + profiles"),
             ("append one run, 200 points (target < 20 ms)", "append 200"),
             ("read one run, 42 points + profiles", "read 42 + profiles"),
@@ -139,6 +143,7 @@ def main(argv: list[str] | None = None) -> None:
         z, b = t[key], t[f"{key}, npy"]
         print(f"{label:46s} {z:10.2f} {b:10.2f} {z / b:6.2f}")
     print(f"{'  (layout not chosen: one run-axis array)':46s} {t['field, run-axis array']:10.2f}")
+    print(f"{f'open for writing, {runs} runs (sweeps *.partial)':46s} {t['open for writing']:10.2f}")
 
 
 if __name__ == "__main__":
