@@ -88,8 +88,9 @@ async def earlier_claim(heads: Callable[[], Awaitable[Sequence[Head]]], mine: st
                         wait: float | None = None) -> str | None:
     """After claiming the node ``mine`` (``<prefix><n>``) whose attribute ``key`` is ``value``:
     the name of an earlier-numbered node of the same value that is complete, or completes
-    within ``wait`` s (default :data:`WAIT_FOR_WRITER`) if in progress; None if ours is the first one alive. ``heads()`` lists
-    the siblings (incomplete ones carry the attributes of their claim)."""
+    within ``wait`` s (default :data:`WAIT_FOR_WRITER`) if in progress; None if ours is the
+    first one alive. ``heads()`` lists the siblings (incomplete ones carry the attributes of
+    their claim)."""
     number, dead = _number(mine), set()
     deadline = time.monotonic() + (WAIT_FOR_WRITER if wait is None else wait)
     while True:
