@@ -20,7 +20,7 @@ import json
 import os
 import time
 import zlib
-from collections.abc import Awaitable, Callable, Mapping, Sequence
+from collections.abc import Awaitable, Callable, Collection, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -104,12 +104,28 @@ async def earlier_claim(heads: Callable[[], Awaitable[Sequence[Head]]], mine: st
         await asyncio.sleep(0.01)
 
 
-def _attributes(path: Path) -> dict[str, Any] | None:
+_RECORD_KEY = f'"{COMPLETE_ATTR}": '.encode()
+_OPEN, _GROUP = "open", "group"
+
+
+def _state(path: str) -> tuple[str, Collection[str]]:
+    """A group document's state for the sweep: (``complete``, its array names), (``group``,
+    ()) for a group holding nodes, or (``open``, ()) for a node not complete, a missing or
+    unreadable document. The completion record is the document's last attribute, so it is
+    parsed from there on alone (a run's other attributes are most of the document)."""
     try:
-        doc = json.loads(path.read_bytes())
-        return doc["attributes"] if isinstance(doc.get("attributes"), dict) else None
+        with open(path, "rb") as fh:
+            data = fh.read()
+        at = data.rfind(_RECORD_KEY)
+        if at >= 0:
+            text = data[at + len(_RECORD_KEY):].decode()
+            record, end = json.JSONDecoder().raw_decode(text)
+            if text[end:].strip() == "}}" and isinstance(record.get("arrays"), dict):
+                return COMPLETE, record["arrays"].keys()
+        attrs = json.loads(data)["attributes"]
+        return (_OPEN if WRITER_ATTR in attrs or COMPLETE_ATTR in attrs else _GROUP), ()
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
-        return None
+        return _OPEN, ()
 
 
 def sweep_partials(root: Path, now: float, max_age: float = PARTIAL_MAX_AGE) -> tuple[Path, ...]:
@@ -122,33 +138,31 @@ def sweep_partials(root: Path, now: float, max_age: float = PARTIAL_MAX_AGE) -> 
     """
     removed: list[Path] = []
 
-    def clean(directory: str, names: list[str]) -> None:
+    def clean(directory: str, names: Iterable[str]) -> None:
         for name in names:
             if name.endswith(PARTIAL):
-                path = Path(directory) / name
+                path = os.path.join(directory, name)
                 try:
-                    if now - path.stat().st_mtime > max_age:
-                        path.unlink()
-                        removed.append(path)
+                    if now - os.stat(path).st_mtime > max_age:
+                        os.unlink(path)
+                        removed.append(Path(path))
                 except OSError:
                     pass  # gone meanwhile, or not ours to remove: left for the next writer
 
-    def node(d: Path) -> None:
+    def node(d: str) -> None:
         try:
             entries = list(os.scandir(d))
         except OSError:
             return
-        attrs = _attributes(d / "zarr.json")
-        if attrs is None or (WRITER_ATTR in attrs and COMPLETE_ATTR not in attrs):
+        state, arrays = _state(os.path.join(d, "zarr.json"))
+        if state == _OPEN:
             for directory, _, files in os.walk(d):  # not (or not yet) complete: anything goes
                 clean(directory, files)
             return
-        clean(str(d), [e.name for e in entries if not e.is_dir()])
-        record = attrs.get(COMPLETE_ATTR)
-        arrays = record.get("arrays", {}) if isinstance(record, dict) else {}
+        clean(d, (e.name for e in entries if not e.is_dir()))
         for e in entries:
             if e.is_dir() and e.name not in arrays:
-                node(Path(e.path))
+                node(e.path)
 
-    node(root)
+    node(str(root))
     return tuple(removed)
