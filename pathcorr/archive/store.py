@@ -10,10 +10,12 @@ written once and never changed afterwards (docs/archive.md):
    zarr writes, which costs a fraction of zarr's array machinery);
 3. child nodes, each complete on its own, are written;
 4. *complete*: the group's ``zarr.json`` is replaced in one write by one that also holds the
-   completion record ``pathcorr_complete``: per array its shape, dtype and CRC-32.
+   completion record ``pathcorr_complete``: per array its shape, dtype and CRC-32, the CRC-32
+   of the attributes and the children written with it (:mod:`pathcorr.archive.integrity`).
 
 Until step 4 the node is *incomplete*: listed as such, never read as data. Reading checks
-every array against the completion record, so a missing or corrupt chunk is found. Every
+every array against the completion record, so a missing or corrupt chunk is found; an
+edited attribute or a missing listed child makes the node *damaged*. Every
 failure of zarr, JSON or the storage surfaces as :class:`ArchiveError` naming the archive,
 the node and the array.
 """
