@@ -21,7 +21,7 @@ from estimation.marginals import JointBlocks
 from pathcorr.archive import list_runs, open_archive, read_run, read_training
 from pathcorr.archive.results import OUTCOME_ARRAYS, PIPELINE, read_tables
 from pathcorr.cli import RUNS_FAILED, main
-from pathcorr.errors import ArchiveError
+from pathcorr.errors import ArchiveError, PathcorrError
 from pathcorr.recompute.batch import _holds, recompute
 from pathcorr.recompute.core import RecomputeSettings, hold, result_name
 from pathcorr.recompute.worker import IDENTICAL
@@ -306,3 +306,36 @@ def test_a_scheduler_without_workers_is_said_and_times_out(archive, capsys):
     assert error.startswith(f"pathcorr: error: no dask worker joined the scheduler {address} within 1 s "
                             "(--wait); nothing was recomputed")
     assert all(v is None for v in _results(archive, OWN).values())
+
+
+class _LosingClient:
+    """A client whose scheduler loses its only worker right after the first task is submitted
+    (what a killed dask worker does to a scheduler that has no other)."""
+
+    def __init__(self, client, cluster) -> None:
+        self._client, self._cluster, self.lost = client, cluster, False
+
+    def submit(self, *args, **kwargs):
+        fut = self._client.submit(*args, **kwargs)
+        if not self.lost:
+            self.lost = True
+            for worker in list(self._cluster.workers.values()):
+                self._cluster.sync(worker.close)
+        return fut
+
+    def __getattr__(self, name):
+        return getattr(self._client, name)
+
+
+def test_losing_every_worker_mid_run_is_said_and_stops_with_the_count(archive, clusters):
+    said = []
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster, set_as_default=False) as c:
+        losing = _LosingClient(c, cluster)
+        with pytest.raises(PathcorrError, match=r"every dask worker left the scheduler tcp://127\.0\.0\.1:"
+                                                r"\d+ and none came back within 1 s \(--wait\); 0 of 3 runs "
+                                                r"were done \(what was written is kept"):
+            recompute(str(archive), losing, batch=1, wait=1, say=said.append)
+    assert losing.lost and len(said) == 1 and said[0].startswith("no dask worker left on the scheduler")
+    report = recompute(str(archive), clusters[1])  # with a worker again: everything is done
+    assert not report.failed and len(report.lines) == 3

@@ -23,6 +23,7 @@ archive's order.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
@@ -177,7 +178,9 @@ def recompute(archive_url: str, client: Any, *, training_id: str | None = None,
     identical (a retried task, a rerun), is done, with the note
     :data:`pathcorr.recompute.worker.IDENTICAL`; a different one under the same name fails.
     Raises :class:`ArchiveError` for an unknown run or training, :class:`PathcorrError` if no
-    worker comes; a run that fails is reported in its :class:`RunLine`.
+    worker comes, or if every worker leaves and none comes back within ``wait`` s
+    (:func:`_watch_workers`; what was written is kept); a run that fails is reported in its
+    :class:`RunLine`.
     """
     from distributed import as_completed
 
@@ -195,7 +198,7 @@ def recompute(archive_url: str, client: Any, *, training_id: str | None = None,
     lines = {line.run_id: line for line in failed}
     stats: dict[tuple, PointStats] = {}
     finals: dict[str, dict[str, CorrectionTable]] = {}
-    computed, views, kinds, queue = {}, {}, {}, as_completed(loop=client.loop)
+    computed, views, kinds, flying, queue = {}, {}, {}, {}, as_completed(loop=client.loop)
     count = {"submitted": 0, "kept": 0, "written": 0, "runs": 0}
     timings = Timings()
 
@@ -205,35 +208,84 @@ def recompute(archive_url: str, client: Any, *, training_id: str | None = None,
             computed[i] = client.submit(compute_batch, job, batches[i], pure=False)
             view = client.submit(view_batch, computed[i], pure=False)
             kinds[view.key] = ("view", i)
+            flying[view.key] = view
             queue.add(view)
             count["submitted"] += 1
             count["kept"] += 1
 
     submit()
-    for fut in queue:
-        kind, i = kinds.pop(fut.key)
-        if kind == "view":  # write every batch whose earlier batches are all held
-            views[i] = fut.result()
-            while count["written"] in views:
-                k = count["written"]
-                holds = _holds(archive, views.pop(k), finals)
-                written = client.submit(write_batch, job, computed.pop(k), holds, pure=False)
-                kinds[written.key] = ("write", k)
-                queue.add(written)
-                count["written"] += 1
-            continue
-        batch_lines, batch_stats, batch_timings = fut.result()
-        lines |= {line.run_id: line for line in batch_lines}
-        for key, s in batch_stats.items():
-            stats.setdefault(key, PointStats(*key)).merge(s)
-        timings += batch_timings
-        count["runs"] += len(batch_lines)
-        count["kept"] -= 1
-        if progress is not None:
-            progress(count["runs"], len(order))
-        submit()
+    with _watch_workers(client, wait, say, lambda: [*flying.values(), *computed.values()]) as stalled:
+        for fut in queue:
+            if stalled.is_set():
+                raise PathcorrError(
+                    f"every dask worker left the scheduler {client.scheduler.address} and none came back "
+                    f"within {wait:g} s (--wait); {count['runs']} of {len(order)} runs were done (what was "
+                    "written is kept: a rerun finds it identical and does the rest)")
+            flying.pop(fut.key, None)
+            kind, i = kinds.pop(fut.key)
+            if kind == "view":  # write every batch whose earlier batches are all held
+                views[i] = fut.result()
+                while count["written"] in views:
+                    k = count["written"]
+                    holds = _holds(archive, views.pop(k), finals)
+                    written = client.submit(write_batch, job, computed.pop(k), holds, pure=False)
+                    kinds[written.key] = ("write", k)
+                    flying[written.key] = written
+                    queue.add(written)
+                    count["written"] += 1
+                continue
+            batch_lines, batch_stats, batch_timings = fut.result()
+            lines |= {line.run_id: line for line in batch_lines}
+            for key, s in batch_stats.items():
+                stats.setdefault(key, PointStats(*key)).merge(s)
+            timings += batch_timings
+            count["runs"] += len(batch_lines)
+            count["kept"] -= 1
+            if progress is not None:
+                progress(count["runs"], len(order))
+            submit()
     return RecomputeReport(job.archive, job.name, out, tuple(lines[r] for r in selected),
                            tuple(stats.values()), tuple(skipped), timings, time.perf_counter() - start)
+
+
+POLL = 1.0
+"""Seconds between two looks of :func:`_watch_workers` at the scheduler's workers."""
+
+
+@contextmanager
+def _watch_workers(client: Any, wait: float, say: Callable[[str], None] | None,
+                   pending: Callable[[], list]) -> Iterator[threading.Event]:
+    """While a recomputation runs: if its scheduler has had no worker for ``wait`` s (every
+    one left or was killed), cancel the ``pending()`` futures, so that the loop waiting on
+    them wakes, and set the event it yields. ``say`` is told when the last worker is gone."""
+    stalled, stop = threading.Event(), threading.Event()
+
+    def watch() -> None:
+        since = None
+        while not stop.wait(POLL):
+            try:
+                workers = len(client.scheduler_info(n_workers=-1)["workers"])
+            except (OSError, RuntimeError):  # the client is closing: nothing to watch
+                return
+            if workers:
+                since = None
+            elif since is None:
+                since = time.monotonic()
+                if say is not None:
+                    say(f"no dask worker left on the scheduler {client.scheduler.address}; waiting up to "
+                        f"{wait:g} s for one (--wait)")
+            elif time.monotonic() - since > wait:
+                stalled.set()
+                client.cancel(pending())
+                return
+
+    thread = threading.Thread(target=watch, name="pathcorr-recompute-watch", daemon=True)
+    thread.start()
+    try:
+        yield stalled
+    finally:
+        stop.set()
+        thread.join()
 
 
 @contextmanager
