@@ -1,0 +1,165 @@
+"""Any-cell calibration: is each correction's predicted 1-sigma honest on this cell?
+
+For one cell, one training and ``runs`` new work objects (placement and production drawn
+from the cell's tolerances, as :func:`pathcorr.simulation.montecarlo.monte_carlo` does),
+:func:`calibrate` measures against the simulator's truth:
+
+* the joint estimate at the correction points: pooled observed RMS error over the trained
+  translations (training frame) divided by the RMS of its predicted 1-sigma, overall and
+  per feature kind (1.0 = honest, above 1 = overconfident);
+* per application program: the applied 3-D error (the robot moves with its true
+  kinematics and repeatability to its corrected point; :mod:`pathcorr.simulation.apply`)
+  against the planner's predicted 3-D 1-sigma (estimate covariance at the path point plus
+  the robot's accuracy prior, :mod:`planner.distribute`), and the fraction of applied rows
+  beyond "3 sigma": squared Mahalanobis distance above the chi-square(3) quantile of the
+  1-D 3-sigma probability, 14.16 (a calibrated Gaussian gives 0.27 %);
+* per-point failures (feature not found, training flags) and whole-run failures (the
+  exception), each named: a failing run costs that run only.
+
+The application robots are drawn anew in every run (the measurement robot stays: it is the
+trained one): their accuracy prior is a statement about robots of that class, so the
+comparison is over an ensemble of robots, not one robot's fixed error field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pathcorr.cell.model import Cell
+from pathcorr.simulation.apply import applied_errors
+from pathcorr.simulation.controller import measure, train_station
+from pathcorr.simulation.montecarlo import _to_training, _trained_variance
+from pathcorr.simulation.runs import run_truth
+from pathcorr.simulation.sensor_source import SimulatedSensor
+from pathcorr.simulation.truth import draw_robots, draw_truth
+from planner.distribute import plan_cell, point_estimates
+
+CHI2_3_THREE_SIGMA = 14.156
+"""chi-square(3) quantile at 0.9973, the probability within 3 sigma in 1-D."""
+
+
+@dataclass(frozen=True)
+class ProgramCalibration:
+    """Applied 3-D error against the predicted 3-D 1-sigma of one application program.
+
+    ``ratio``: RMS observed / RMS predicted (m / m) over the applied rows of all runs;
+    ``beyond``: fraction of applied rows beyond 3 sigma; ``rows``: applied rows;
+    ``skipped``: rows not applied (rejected, flagged, held), all runs.
+    """
+
+    program: str
+    observed_rms: float
+    predicted_rms: float
+    ratio: float
+    beyond: float
+    rows: int
+    skipped: int
+
+
+@dataclass(frozen=True)
+class CellCalibration:
+    """The acceptance statistics of one cell (see the module doc); lengths in m.
+
+    ``per_kind`` maps feature kinds to their observed / predicted ratio; ``failures`` holds
+    one line per failed point or run (``run r: point P: reason``); ``beyond`` pools the
+    applied rows of every program; ``runs`` counts the runs that completed.
+    """
+
+    cell: str
+    runs: int
+    points: int
+    observed_rms: float
+    predicted_rms: float
+    ratio: float
+    per_kind: dict[str, float]
+    programs: tuple[ProgramCalibration, ...]
+    beyond: float
+    failures: tuple[str, ...]
+
+
+def _ratio(sq_error: np.ndarray, variance: np.ndarray) -> tuple[float, float, float]:
+    ok = np.isfinite(sq_error) & np.isfinite(variance)
+    if not np.any(ok):
+        return float("nan"), float("nan"), float("nan")
+    obs, pred = float(np.sqrt(np.mean(sq_error[ok]))), float(np.sqrt(np.mean(variance[ok])))
+    return obs, pred, obs / pred if pred > 0 else float("inf")
+
+
+def _program_rows(plan, estimate, err: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Squared 3-D error and predicted 3-D variance (M,) and squared Mahalanobis distance (M,)."""
+    _, cov = point_estimates(plan, estimate)
+    R = plan.R_frame_wobj
+    C = np.einsum("ji,njk,kl->nil", R, cov[:, :3, :3], R) + plan.accuracy**2 * np.eye(3)
+    applied = np.all(np.isfinite(err), axis=1)
+    d2 = np.full(len(err), np.nan)
+    if np.any(applied):
+        e = err[applied]
+        d2[applied] = np.einsum("ni,ni->n", e, np.linalg.solve(C[applied], e[..., None])[..., 0])
+    return np.stack([np.sum(err**2, axis=1), np.trace(C, axis1=1, axis2=2), d2], axis=1), applied
+
+
+def calibrate(cell: Cell, runs: int, seed: int = 0) -> CellCalibration:
+    """Train ``cell`` once, run ``runs`` work objects, and score the predicted sigmas."""
+    failures: list[str] = []
+    n = len(cell.measurement.points)
+    try:
+        sensor = SimulatedSensor(cell, seed)
+        station = train_station(cell, sensor)
+        plan = plan_cell(cell)
+    except Exception as exc:  # noqa: BLE001 - the harness reports every failure, by kind
+        return CellCalibration(cell.name, 0, n, *(float("nan"),) * 3, {}, (), float("nan"),
+                               (f"training: {type(exc).__name__}: {exc}",))
+    for i, t in enumerate(station.trainings):
+        if t is None or t.is_ill_posed:
+            why = "not trained" if t is None else "ill-posed " + ",".join(t.unobservable)
+            failures.append(f"training: point {cell.measurement.points[i].name}: {why}")
+    rng = np.random.default_rng([seed, 17])
+    meas_robot = cell.sensor.robot
+    sq, var, kinds = [], [], []
+    rows: dict[str, list[np.ndarray]] = {p.name: [] for p in cell.applications}
+    skipped = dict.fromkeys(rows, 0)
+    done = 0
+    point_kind = [cell.workobject.feature(p.feature).section.kind for p in cell.measurement.points]
+    for r in range(runs):
+        try:
+            if r:
+                robots = draw_robots(cell, rng)
+                robots[meas_robot] = sensor.truth.robots[meas_robot]
+                sensor.truth = draw_truth(cell, sensor.rng, robots=robots)
+            result = measure(station, sensor, f"wo-{r}")
+            truth = run_truth(cell, sensor.truth)
+            joint = _to_training(cell, result.estimate.corrections) - truth.trained
+            sq.append(np.sum(joint[:, :3] ** 2, axis=1))
+            var.append(_trained_variance(cell, result.estimate.cov))
+            kinds.extend(point_kind)
+            features = result.corrections.features
+            for i in np.flatnonzero(~features.ok):
+                name = cell.measurement.points[i].name
+                failures.append(f"run {r}: point {name}: no feature ({features.reason[i]})")
+            errors = applied_errors(cell, sensor.truth, truth.applications, result.tables, rng)
+            for p in plan.programs:
+                stats, applied = _program_rows(p, result.estimate, errors[p.program.name])
+                rows[p.program.name].append(stats[applied])
+                skipped[p.program.name] += int(np.sum(~applied))
+            done += 1
+        except Exception as exc:  # noqa: BLE001 - one run's failure costs that run only
+            failures.append(f"run {r}: {type(exc).__name__}: {exc}")
+    sq_all = np.concatenate(sq) if sq else np.zeros(0)
+    var_all = np.concatenate(var) if var else np.zeros(0)
+    kinds_all = np.array(kinds)
+    obs, pred, ratio = _ratio(sq_all, var_all)
+    per_kind = {k: _ratio(sq_all[kinds_all == k], var_all[kinds_all == k])[2]
+                for k in sorted(set(point_kind))}
+    programs, all_d2 = [], []
+    for name, chunks in rows.items():
+        s = np.concatenate(chunks) if chunks else np.zeros((0, 3))
+        po, pp, pr = _ratio(s[:, 0], s[:, 1])
+        beyond = float(np.mean(s[:, 2] > CHI2_3_THREE_SIGMA)) if len(s) else float("nan")
+        all_d2.append(s[:, 2])
+        programs.append(ProgramCalibration(name, po, pp, pr, beyond, len(s), skipped[name]))
+    d2 = np.concatenate(all_d2) if all_d2 else np.zeros(0)
+    return CellCalibration(cell.name, done, n, obs, pred, ratio, per_kind, tuple(programs),
+                           float(np.mean(d2 > CHI2_3_THREE_SIGMA)) if len(d2) else float("nan"),
+                           tuple(failures))

@@ -1,0 +1,108 @@
+"""The any-cell Monte-Carlo: acceptance statistics over the shipped cells and random cells.
+
+``python -m studies.anycell [--runs M] [--generated N] [--generated-runs K] [--seed S]``
+prints one row per cell (:func:`pathcorr.simulation.calibration.calibrate`): the pooled
+observed / predicted RMS of the joint estimate at the correction points, the worst feature
+kind, per application program the applied 3-D error against its predicted 3-D 1-sigma and
+the fraction of applied rows beyond 3 sigma, then every failure (cell, run, point, reason).
+Acceptance (issue 15): ratio in [0.85, 1.15], per kind in [0.8, 1.25], per program in
+[0.8, 1.25], at most 1 % of applied rows beyond 3 sigma.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from pathcorr.cell.loader import load_cell
+from pathcorr.simulation.calibration import CellCalibration, calibrate
+from pathcorr.simulation.random_cell import random_cell
+from pathcorr.texttables import table
+
+SHIPPED = ("default", "upright-panel-irb2400", "frame-rail-kr210", "floor-pan-m20ia")
+"""The cells under cells/ the harness runs (file stems)."""
+CELLS_DIR = Path(__file__).resolve().parents[1] / "cells"
+
+
+def within(c: CellCalibration) -> bool:
+    """Whether ``c`` meets every acceptance bound of issue 15."""
+    kinds = all(0.8 <= v <= 1.25 for v in c.per_kind.values())
+    progs = all(0.8 <= p.ratio <= 1.25 for p in c.programs if p.rows)
+    return bool(0.85 <= c.ratio <= 1.15 and kinds and progs and not c.beyond > 0.01 and c.runs > 0)
+
+
+def row(label: str, c: CellCalibration) -> list[str]:
+    """One table row of a cell's statistics."""
+    worst = max(
+        c.per_kind.items(),
+        key=lambda kv: abs(np.log(kv[1])) if np.isfinite(kv[1]) else np.inf,
+        default=("-", float("nan")),
+    )
+    progs = " ".join(
+        f"{p.program} {p.ratio:.2f}/{p.rows}" + (f"(-{p.skipped})" if p.skipped else "") for p in c.programs
+    )
+    return [
+        label,
+        c.cell,
+        str(c.points),
+        str(c.runs),
+        f"{c.observed_rms * 1e3:.3f}",
+        f"{c.predicted_rms * 1e3:.3f}",
+        f"{c.ratio:.2f}",
+        f"{worst[0]} {worst[1]:.2f}",
+        progs,
+        f"{100 * c.beyond:.2f}",
+        str(len(c.failures)),
+        "yes" if within(c) else "NO",
+    ]
+
+
+HEADER = [
+    "cell",
+    "name",
+    "points",
+    "runs",
+    "obs [mm]",
+    "pred [mm]",
+    "obs/pred",
+    "worst kind",
+    "programs obs/pred / applied rows (-not applied)",
+    ">3sig [%]",
+    "failures",
+    "within",
+]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m studies.anycell", description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=20, help="work objects per shipped cell")
+    parser.add_argument("--generated", type=int, default=20, help="number of random cells")
+    parser.add_argument("--generated-runs", type=int, default=6, help="work objects per random cell")
+    parser.add_argument("--seed", type=int, default=20261217)
+    parser.add_argument("--cells", nargs="*", default=list(SHIPPED), help="shipped cells (file stems)")
+    args = parser.parse_args(argv)
+    rows, failures = [], []
+    results = [
+        (name, calibrate(load_cell(CELLS_DIR / f"{name}.toml"), args.runs, seed=args.seed))
+        for name in args.cells
+    ]
+    for k in range(args.generated):
+        cell = random_cell(np.random.default_rng([args.seed, k]))
+        results.append((f"random {k}", calibrate(cell, args.generated_runs, seed=args.seed + k)))
+    for label, c in results:
+        rows.append(row(label, c))
+        failures.extend(f"{label} ({c.cell}): {f}" for f in c.failures)
+        print(" | ".join(rows[-1]), flush=True)
+    print()
+    print(table(HEADER, rows))
+    print(f"\n{sum(within(c) for _, c in results)} of {len(results)} cells within every bound")
+    print(f"failures ({len(failures)}):")
+    for f in failures:
+        print(f"  {f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
