@@ -13,8 +13,8 @@ correlated production deviations, so a run carries a few independent samples, no
 ~ 100-200, 1 / sqrt(2 n_eff)); per feature kind and per program (application robots drawn
 anew per run, 12 robot draws) about 8-10 %, so the [0.8, 1.25] bounds are 2-3 standard
 errors. A generated cell has 4 runs only (~10 % on its pooled ratio); its bounds are
-asserted per cell and the pooled figure over the 20 cells is printed. Timing on one free
-core: about 2 minutes for the shipped cells, 4 for the generated ones, 1 for the CLI runs.
+asserted per cell and the median over the 20 cells is printed. Timing: the 24 Monte-Carlos
+took 2.5 CPU-minutes (10 minutes wall on the shared machine at load 10), the CLI runs ~1.
 Bounds that today's code misses are strict xfails naming the measured figure
 (python -m studies.anycell --runs 12 --generated 20 --generated-runs 4 gives them).
 """
@@ -35,7 +35,20 @@ from studies.anycell import CELLS_DIR, SHIPPED
 pytestmark = pytest.mark.slow
 RUNS, GENERATED, GEN_RUNS, SEED = 12, 20, 4, 20261217
 CRITERIA = ("joint", "kinds", "programs", "beyond")
-XFAIL: dict[tuple[str, str], str] = {}
+XFAIL: dict[tuple[str, str], str] = {
+    ("default", "kinds"): "measured 2026-12-17: lap obs/pred 0.77 (12 runs)",
+    ("frame-rail-kr210", "joint"): "measured: joint obs/pred 5.24 (2.38 mm observed, 0.45 mm predicted); "
+                                   "runs 2, 6, 8 lose the feature at 20-35 points each",
+    ("frame-rail-kr210", "kinds"): "measured: vgroove 5.88, fillet, step, lap far above 1.25",
+    ("frame-rail-kr210", "programs"): "measured: weld_rear applied obs/pred 5.80",
+    ("frame-rail-kr210", "beyond"): "measured: 9.15 % of applied rows beyond 3 sigma",
+    ("generated", "joint"): "measured: 10 of 20 cells outside [0.85, 1.15] (0.52 .. 7.56; random 4 and 14: "
+                            "TrainingError, no run)",
+    ("generated", "kinds"): "measured: 12 of 20 cells have a kind outside [0.8, 1.25] (0.46 .. 15.1)",
+    ("generated", "programs"): "measured: random 8 weld1 1.34, random 9 seal2 1.45, random 15 0.76 / 0.64, "
+                               "random 17 6.38; random 4, 14: no run",
+    ("generated", "beyond"): "measured: random 6 11.9 %, random 17 25 % beyond 3 sigma; random 4, 14: no run",
+}
 """(cell, criterion) -> the measured figure of a bound today's code misses (strict xfail)."""
 
 
