@@ -42,7 +42,7 @@ XFAIL: dict[tuple[str, str], str] = {
     ("frame-rail-kr210", "kinds"): "measured: vgroove 5.88, fillet, step, lap far above 1.25",
     ("frame-rail-kr210", "programs"): "measured: weld_rear applied obs/pred 5.80",
     ("frame-rail-kr210", "beyond"): "measured: 9.15 % of applied rows beyond 3 sigma",
-    ("generated", "joint"): "measured: 10 of 20 cells outside [0.85, 1.15] (0.52 .. 7.56; random 4 and 14: "
+    ("generated", "joint"): "measured: 11 of 20 cells outside [0.85, 1.15] (0.52 .. 7.56; random 4 and 14: "
                             "TrainingError, no run)",
     ("generated", "kinds"): "measured: 12 of 20 cells have a kind outside [0.8, 1.25] (0.46 .. 15.1)",
     ("generated", "programs"): "measured: random 8 weld1 1.34, random 9 seal2 1.45, random 15 0.76 / 0.64, "
