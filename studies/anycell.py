@@ -5,13 +5,16 @@ prints one row per cell (:func:`pathcorr.simulation.calibration.calibrate`): the
 observed / predicted RMS of the joint estimate at the correction points, the worst feature
 kind, per application program the applied 3-D error against its predicted 3-D 1-sigma and
 the fraction of applied rows beyond 3 sigma, then every failure (cell, run, point, reason).
-Acceptance (issue 15): ratio in [0.85, 1.15], per kind in [0.8, 1.25], per program in
-[0.8, 1.25], at most 1 % of applied rows beyond 3 sigma.
+``--cli-seeds N`` instead runs ``pathcorr run`` on the shipped cells for seeds 1..N and
+prints each run's exit code and flagged points. Acceptance (issue 15): ratio in
+[0.85, 1.15], per kind in [0.8, 1.25], per program in [0.8, 1.25], at most 1 % of applied
+rows beyond 3 sigma.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
 import numpy as np
@@ -75,6 +78,42 @@ HEADER = [
 ]
 
 
+def cli_sweep(cells: list[str], seeds: int) -> int:
+    """``pathcorr run --cell C --no-archive --seed S`` for S in 1..seeds, in-process; prints per
+    run the exit code, the error and every correction point with a flag; returns the failures."""
+    import contextlib
+    import io
+
+    from pathcorr.cli import main as cli_main
+
+    bad = 0
+    for name in cells:
+        for seed in range(1, seeds + 1):
+            out, err = io.StringIO(), io.StringIO()
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                code = cli_main(
+                    ["run", "--cell", str(CELLS_DIR / f"{name}.toml"), "--no-archive", "--seed", str(seed)]
+                )
+            names = {p.name for p in load_cell(CELLS_DIR / f"{name}.toml").measurement.points}
+            text = out.getvalue().splitlines()
+            head = next((k for k, line in enumerate(text) if line.split()[-1:] == ["flags"]), None)
+            flagged = []
+            if head is not None:  # the flags column starts where the rule under its header does
+                start = [m.start() for m in re.finditer(r"-+", text[head + 1])][-1]
+                for line in text[head + 2 :]:
+                    if not line.strip() or line.split()[0] not in names:
+                        break
+                    if line[start:].strip() != "-":
+                        flagged.append(f"{line.split()[0]}: {line[start:].strip()}")
+            bad += code != 0
+            print(
+                f"{name} seed {seed}: exit {code} {err.getvalue().strip()} "
+                f"flagged: {'; '.join(flagged) or '-'}",
+                flush=True,
+            )
+    return bad
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m studies.anycell", description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=20, help="work objects per shipped cell")
@@ -82,7 +121,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--generated-runs", type=int, default=6, help="work objects per random cell")
     parser.add_argument("--seed", type=int, default=20261217)
     parser.add_argument("--cells", nargs="*", default=list(SHIPPED), help="shipped cells (file stems)")
+    parser.add_argument(
+        "--cli-seeds",
+        type=int,
+        default=0,
+        help="instead: run 'pathcorr run' on the shipped cells for seeds 1..N",
+    )
     args = parser.parse_args(argv)
+    if args.cli_seeds:
+        failed = cli_sweep(args.cells, args.cli_seeds)
+        print(f"{failed} of {len(args.cells) * args.cli_seeds} runs exited non-zero")
+        return 0
     rows, failures = [], []
     results = [
         (name, calibrate(load_cell(CELLS_DIR / f"{name}.toml"), args.runs, seed=args.seed))
