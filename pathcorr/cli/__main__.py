@@ -1,0 +1,7 @@
+"""``python -m pathcorr.cli``: the ``pathcorr`` command line."""
+
+import sys
+
+from pathcorr.cli import main
+
+sys.exit(main())

@@ -1,0 +1,280 @@
+"""The commands of the ``pathcorr`` command line: one function per subcommand.
+
+Each takes the parsed arguments and returns the process exit code; the core is imported
+inside each (a command pays only for what it uses). The parser is :mod:`pathcorr.cli.parser`,
+the entry point and its exit codes :mod:`pathcorr.cli`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from pathcorr.cell.model import Cell
+
+
+def cell_show(args: argparse.Namespace) -> int:
+    from pathcorr.cell.loader import load_cell
+    from pathcorr.texttables import cell_summary
+
+    print(cell_summary(load_cell(args.path)))
+    return 0
+
+
+def cell_check(args: argparse.Namespace) -> int:
+    from pathcorr.cell.loader import load_cell
+    from pathcorr.cell.plausibility import doubts
+
+    cell = load_cell(args.path)
+    found = doubts(cell)
+    for d in found:
+        print(f"pathcorr: {'error' if args.strict else 'warning'}: {cell.source}: {d}", file=sys.stderr)
+    if found and args.strict:
+        return 1
+    print(f"{cell.source}: ok ({len(cell.robots)} robots, {len(cell.measurement.points)} correction points"
+          f"{f', {len(found)} warnings' if found else ''})")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from pathcorr.cell.loader import load_cell
+    from pathcorr.places import check_file
+    from pathcorr.simulation.job import run_job
+    from pathcorr.simulation.job_report import outcomes, run_json, run_text
+    from planner.outcome import STOP_EXIT
+
+    cell = load_cell(args.cell)
+    if args.json:
+        check_file(args.json, "--json")
+    archive = _archive_path(args, cell)
+    result = run_job(cell, seed=args.seed, mode=args.motion)
+    print(run_text(result))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(run_json(result), fh, indent=1)
+        print(f"\nwrote {args.json}")
+    untrained = [p.name for p, t in zip(result.cell.measurement.points, result.trainings, strict=True)
+                 if t is None]
+    if archive is not None and untrained:  # the archive keeps trainings of every point only
+        print(f"\nnot archived: points {', '.join(untrained)} are untrained")
+    elif archive is not None:
+        print(f"\n{_archive_job(result, archive)}")
+    stopped = [o.program for o in outcomes(result) if o.stop]
+    if stopped:
+        print(f"pathcorr: stop: {', '.join(stopped)}: a robot with on_reject = stop got rejected rows or "
+              f"rows out of tolerance (exit {STOP_EXIT})", file=sys.stderr)
+        return STOP_EXIT
+    return 0
+
+
+DEFAULT_ARCHIVE_DIR = "pathcorr-archive"
+"""Directory under the working directory that holds one archive per cell by default."""
+
+
+def _archive_path(args: argparse.Namespace, cell: Cell) -> str | None:
+    """Where ``run`` / ``serve`` archive: ``--archive``, else ``pathcorr-archive/<cell name>.zarr``
+    under the working directory; None with ``--no-archive``. Checked to be writable."""
+    import re
+    from pathlib import Path
+
+    from pathcorr.places import check_folder
+
+    if args.no_archive:
+        return None
+    if args.archive:
+        check_folder(args.archive, "--archive")
+        return args.archive
+    path = str(Path.cwd() / DEFAULT_ARCHIVE_DIR / (re.sub(r"[^A-Za-z0-9_.-]", "-", cell.name) + ".zarr"))
+    check_folder(path, "the archive (--archive PATH or --no-archive to change it)")
+    return path
+
+
+def _archive_job(result, path: str) -> str:
+    """Archive the job's cell, training and run; the clock is read here, at the edge."""
+    from datetime import UTC, datetime
+    from pathlib import Path
+
+    from pathcorr.archive import open_archive
+    from pathcorr.errors import CellError
+    from pathcorr.simulation.job_archive import archive_job
+
+    try:
+        text = Path(result.cell.source).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise CellError(f"{result.cell.source}: cannot read the cell file to archive it "
+                        f"({exc.strerror})") from exc
+    now = datetime.now(UTC)
+    run_id = f"run-{now:%Y%m%dT%H%M%S.%f}Z"
+    cell_id, training_id = archive_job(open_archive(path, mode="a"), result, text, now, run_id,
+                                       workobject_id=f"sim-seed{result.seed}")
+    return f"archived run {run_id} (training {training_id}, cell {cell_id}) in {path}"
+
+
+def runs_list(args: argparse.Namespace) -> int:
+    from pathcorr.archive import list_runs, open_archive
+    from pathcorr.archive.summaries import runs_listing
+
+    print(runs_listing(args.archive, list_runs(open_archive(args.archive))))
+    return 0
+
+
+def runs_show(args: argparse.Namespace) -> int:
+    from pathcorr.archive import open_archive, read_run, read_training
+    from pathcorr.archive.summaries import run_detail
+    from pathcorr.errors import ArchiveError
+
+    archive = open_archive(args.archive)
+    run = read_run(archive, args.run, profiles=False)
+    dofs, note = [None] * len(run.point_names), ""
+    if run.training_id is not None:
+        try:
+            dofs = [t.dofs for t in read_training(archive, run.training_id).trainings]
+        except ArchiveError as exc:
+            note = f"(all DOFs shown: {exc})"
+    print(run_detail(run, dofs, note))
+    return 0
+
+
+RUNS_FAILED = 3
+"""Exit code of ``pathcorr recompute`` when some runs could not be recomputed (1: nothing ran)."""
+
+
+def recompute(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from pathcorr.archive.summaries import recompute_text
+    from pathcorr.recompute.batch import dask_client, recompute
+    from pathcorr.recompute.core import RecomputeSettings, load_settings
+
+    settings = load_settings(args.settings) if args.settings else RecomputeSettings()
+    with dask_client(args.workers, args.scheduler) as client, \
+            tqdm(unit="run", file=sys.stderr, disable=None, desc="recompute") as bar:
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        report = recompute(args.archive, client, training_id=args.training, settings=settings, out=args.out,
+                           run_ids=args.runs, progress=progress, wait=args.wait,
+                           say=lambda message: print(f"pathcorr: {message}", file=sys.stderr, flush=True))
+    print(recompute_text(report))
+    return RUNS_FAILED if report.failed else 0
+
+
+def serve(args: argparse.Namespace) -> int:
+    import logging
+
+    from pathcorr.cell.loader import load_cell
+    from pathcorr.correction.station import Station
+    from pathcorr.interface.server import run_server
+    from pathcorr.simulation.sensor_source import SimulatedSensor
+
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    cell = load_cell(args.cell)
+    iface = cell.interface
+    device = args.serial or (iface.serial_device if iface.transport == "serial" else "")
+    on_run, archive = None, _archive_path(args, cell)
+    if archive is not None:
+        from pathlib import Path
+
+        from pathcorr.archive import open_archive
+        from pathcorr.archive.recorder import StationArchive
+
+        on_run = StationArchive(open_archive(archive, mode="a"), cell,
+                                Path(cell.source).read_text(encoding="utf-8")).record
+        print(f"pathcorr serve: archiving trainings and runs in {archive}", flush=True)
+    station = Station(cell, SimulatedSensor(cell, args.seed), on_run=on_run)
+    return run_server(station, iface, args.host or iface.host, iface.port if args.port is None else args.port,
+                      device, announce=lambda line: print(f"pathcorr serve: listening on {line}", flush=True))
+
+
+def robot_sim(args: argparse.Namespace) -> int:
+    import json
+
+    from pathcorr.cell.loader import load_cell
+    from pathcorr.interface.client import Client, SerialLink, TcpLink
+    from pathcorr.simulation.robot_sim import application_robot, measurement_robot, report_json, report_text
+    from pathcorr.simulation.sensor_source import SimulatedSensor
+
+    cell = load_cell(args.cell)
+    cell.robot(args.robot)
+    if args.json:
+        from pathcorr.places import check_file
+
+        check_file(args.json, "--json")
+    iface = cell.interface
+    link = (SerialLink(args.serial, iface.baudrate) if args.serial else
+            TcpLink(args.host or iface.host, iface.port if args.port is None else args.port))
+    with Client(link) as client:
+        if args.robot == cell.sensor.robot:
+            report = measurement_robot(client, cell, args.workobject or "WO-0001", wait=args.wait or 60.0)
+        else:
+            truth = SimulatedSensor(cell, args.seed).truth
+            report = application_robot(client, cell, args.robot, truth, args.workobject, wait=args.wait)
+    print(report_text(report))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(report_json(report), fh, indent=1)
+        print(f"\nwrote {args.json}")
+    return 0
+
+
+def plan_points(args: argparse.Namespace) -> int:
+    import math
+    from pathlib import Path
+
+    from pathcorr.cell.loader import default_cell_path, load_cell
+    from pathcorr.errors import CellError, PlanningError
+    from planner.points import (
+        best_effort,
+        cell_plan,
+        make_design,
+        met_as_asked,
+        plan_even,
+        plan_points,
+        plan_report,
+        planned_cell_text,
+        shortfalls,
+    )
+
+    if args.target_mm is not None and not (math.isfinite(args.target_mm) and args.target_mm > 0):
+        raise PlanningError(f"--target-mm must be a tolerance > 0 mm, got {args.target_mm:g}")
+    if not 0.0 < args.confidence < 1.0:
+        raise PlanningError(f"--confidence must be a probability in (0, 1), got {args.confidence:g}")
+    source = Path(args.cell) if args.cell else default_cell_path()
+    cell = load_cell(source)
+    target = None if args.target_mm is None else args.target_mm * 1e-3
+    asked = make_design(cell, target=target, confidence=args.confidence)
+    design = best_effort(asked)  # points that cannot meet their tolerance get a best-effort plan
+    plan = plan_points(design)
+    print(plan_report(plan, (plan_even(design, plan.attained), cell_plan(design)), asked=asked))
+    short = shortfalls(plan, asked)
+    if args.write:
+        out = Path(args.write)
+        text = planned_cell_text(source.read_text(encoding="utf-8"), plan, source.parent, out.parent)
+        try:
+            out.write_text(text, encoding="utf-8")
+        except OSError as exc:
+            raise CellError(f"{out}: cannot write the cell file ({exc.strerror})") from exc
+        written = load_cell(out)
+        print(f"\nwrote {out}: {len(written.measurement.points)} correction points")
+    if short:
+        outside = int((~met_as_asked(plan, asked)).sum())
+        print(f"pathcorr: warning: {outside} of {len(asked.requirements.name)} application points do not "
+              f"meet their tolerance (programs {', '.join(s.program for s in short)}; see 'not met' above)",
+              file=sys.stderr)
+        return 2
+    return 0
+
+
+def study(args: argparse.Namespace) -> int:
+    from studies import study_main
+
+    main = study_main(args.name)
+    argv = (["--quick"] if args.quick else []) + (["--out", args.out] if args.out else []) \
+        + ([] if args.seed is None else ["--seed", str(args.seed)])
+    return main(argv)
