@@ -95,3 +95,20 @@ def test_run_archives_by_default_or_where_asked(tmp_path, monkeypatch, capsys, d
         main(["run", "--help"])
     assert "Default: pathcorr-archive/<cell name>.zarr in the working directory" in " ".join(
         capsys.readouterr().out.split())
+
+
+def test_runs_show_says_what_each_robot_got(job, tmp_path, capsys):
+    from pathcorr.simulation.job_archive import archive_job
+    from planner.outcome import outcome_lines, program_outcome
+
+    root = tmp_path / "job.zarr"
+    text = Path(job.cell.source).read_text(encoding="utf-8")
+    archive_job(open_archive(root, mode="a"), job, text, "2026-05-01T10:00:00Z", "sim-1", "body-1")
+    assert main(["runs", "show", str(root), "sim-1"]) == 0
+    out = capsys.readouterr().out
+    assert "\nwhat each robot got:\n" in out
+    for program in job.cell.applications:  # the same judgement as the job's own report
+        robot = job.cell.robot(program.robot)
+        expected = outcome_lines(program_outcome(job.run.tables[program.name], robot.process_tolerance,
+                                                 robot.on_reject))
+        assert "\n".join(expected) in out

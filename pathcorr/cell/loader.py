@@ -63,11 +63,17 @@ def load_cell(path: str | Path | None = None) -> Cell:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise CellError(f"{path}: cannot read the cell file ({exc.strerror})") from exc
+    return parse_cell_text(text, str(path))
+
+
+def parse_cell_text(text: str, source: str) -> Cell:
+    """Validate a cell file's ``text`` as read from ``source`` (relative paths, e.g. a URDF, from
+    its folder): an archived cell is parsed as its file was loaded."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise CellError(f"{path}: not valid TOML: {exc}") from exc
-    return parse_cell(data, str(path), base_dir=path.parent)
+        raise CellError(f"{source}: not valid TOML: {exc}") from exc
+    return parse_cell(data, source, base_dir=Path(source).parent)
 
 
 def _pose(t: Table) -> np.ndarray:

@@ -136,7 +136,32 @@ def runs_show(args: argparse.Namespace) -> int:
         except ArchiveError as exc:
             note = f"(all DOFs shown: {exc})"
     print(run_detail(run, dofs, note))
+    print("\n".join(_archived_outcomes(archive, run)))
     return 0
+
+
+def _archived_outcomes(archive, run) -> list[str]:
+    """What each robot got from an archived run's production tables (:mod:`planner.outcome`),
+    judged with the archived cell's tolerances and rules."""
+    from pathcorr.archive import read_cell
+    from pathcorr.archive.results import PIPELINE, read_tables
+    from pathcorr.cell.loader import parse_cell_text
+    from pathcorr.errors import ArchiveError, CellError
+    from planner.outcome import outcome_lines, program_outcome
+
+    if PIPELINE not in run.results or run.cell_id is None:
+        return []
+    try:
+        rec = read_cell(archive, run.cell_id)
+        cell = parse_cell_text(rec.text, rec.source)
+        tables = read_tables(run.results[PIPELINE])
+    except (ArchiveError, CellError) as exc:
+        return ["", f"what each robot got: not judged ({exc})"]
+    lines = ["", "what each robot got:"]
+    for t in tables.values():
+        robot = cell.robot(t.robot)
+        lines += outcome_lines(program_outcome(t, robot.process_tolerance, robot.on_reject))
+    return lines
 
 
 RUNS_FAILED = 3

@@ -31,10 +31,8 @@ from __future__ import annotations
 
 import threading
 import time
-import tomllib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Any
 
 from pathcorr.archive import (
@@ -51,7 +49,7 @@ from pathcorr.archive.nodes import NodeExists
 from pathcorr.archive.records import record_nodes
 from pathcorr.archive.results import OUTCOME_ARRAYS, PIPELINE, PREVIOUS_RUN, outcome_result
 from pathcorr.archive.store import Node
-from pathcorr.cell.loader import parse_cell
+from pathcorr.cell.loader import parse_cell_text
 from pathcorr.cell.model import Cell
 from pathcorr.correction.pipeline import Features
 from pathcorr.correction.point_noise import cell_feature_noise
@@ -142,10 +140,9 @@ def _archive(url: str, writable: bool = False) -> ArchiveStore:
 def _parse(rec: CellRecord) -> Cell:
     """The archived cell as its file was loaded (relative paths from where it was read)."""
     try:
-        data = tomllib.loads(rec.text)
-    except tomllib.TOMLDecodeError as exc:
-        raise CellError(f"archived cell {rec.name!r} ({rec.source}): not valid TOML: {exc}") from exc
-    return parse_cell(data, rec.source, base_dir=Path(rec.source).parent)
+        return parse_cell_text(rec.text, rec.source)
+    except CellError as exc:
+        raise CellError(f"archived cell {rec.name!r}: {exc}") from exc
 
 
 def _cell(url: str, cell_id: str) -> tuple[tuple[str, str], Cell]:
