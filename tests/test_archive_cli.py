@@ -13,6 +13,7 @@ import pytest
 
 from pathcorr.archive import RunRecord, list_runs, open_archive, read_run, write_run
 from pathcorr.cli import main
+from planner.outcome import STOP_EXIT
 
 
 @pytest.fixture(scope="module")
@@ -87,10 +88,12 @@ def test_run_archives_by_default_or_where_asked(tmp_path, monkeypatch, capsys, d
     assert run.workobject_id == "sim-seed1" and run.settings["seed"] == 1 and run.profiles.shape[0] == 42
     # Without --archive: one archive per cell under the working directory; --no-archive: none.
     monkeypatch.chdir(tmp_path)
-    assert main(["run", "--seed", "2"]) == 0 and main(["run", "--seed", "3", "--no-archive"]) == 0
+    # seed 2: the weld robot (on_reject = "stop") gets rejected rows: exit 4, the run archived all the same
+    assert main(["run", "--seed", "2"]) == STOP_EXIT and main(["run", "--seed", "3", "--no-archive"]) == 0
     default = tmp_path / "pathcorr-archive" / f"{default_cell.name}.zarr"
     assert [r.workobject_id for r in list_runs(open_archive(default))] == ["sim-seed2"]
-    assert f"in {default}" in capsys.readouterr().out
+    out, err = capsys.readouterr()
+    assert f"in {default}" in out and "pathcorr: stop: weld: " in err
     with pytest.raises(SystemExit):
         main(["run", "--help"])
     assert "Default: pathcorr-archive/<cell name>.zarr in the working directory" in " ".join(
