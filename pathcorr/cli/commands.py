@@ -24,14 +24,18 @@ def cell_show(args: argparse.Namespace) -> int:
 
 
 def cell_check(args: argparse.Namespace) -> int:
+    from pathcorr.cell.geometry_check import geometry_problems
     from pathcorr.cell.loader import load_cell
     from pathcorr.cell.plausibility import doubts
 
     cell = load_cell(args.path)
+    problems = geometry_problems(cell)
+    for p in problems:
+        print(f"pathcorr: error: {cell.source}: {p}", file=sys.stderr)
     found = doubts(cell)
     for d in found:
         print(f"pathcorr: {'error' if args.strict else 'warning'}: {cell.source}: {d}", file=sys.stderr)
-    if found and args.strict:
+    if problems or (found and args.strict):
         return 1
     print(f"{cell.source}: ok ({len(cell.robots)} robots, {len(cell.measurement.points)} correction points"
           f"{f', {len(found)} warnings' if found else ''})")
