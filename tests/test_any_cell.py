@@ -30,6 +30,7 @@ from pathcorr.cell.loader import load_cell
 from pathcorr.cli import main as cli_main
 from pathcorr.simulation.calibration import CellCalibration, calibrate
 from pathcorr.simulation.random_cell import random_cell
+from planner.outcome import STOP_EXIT
 from studies.anycell import CELLS_DIR, SHIPPED
 
 pytestmark = pytest.mark.slow
@@ -104,5 +105,7 @@ def test_generated_cells_predict_their_errors(cell, criterion):
 def test_pathcorr_run_exits_0_and_names_failed_points(cell, seed, capsys):
     code = cli_main(["run", "--cell", str(CELLS_DIR / f"{cell}.toml"), "--no-archive", "--seed", str(seed)])
     out = capsys.readouterr()
-    assert code == 0, out.err
+    # 0, or 4 exactly when a robot whose rule is on_reject = "stop" got rejected or
+    # out-of-tolerance rows, and then the report says which (docs/run-json.md)
+    assert code == 0 or (code == STOP_EXIT and "pathcorr: stop: " in out.err and "STOP:" in out.out), out.err
     assert "joint estimate (GTSAM)" in out.out

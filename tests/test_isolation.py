@@ -213,8 +213,9 @@ def test_pathcorr_run_exits_0_and_names_the_failed_points(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "failed points (2;" in out
     assert ("BK: point 'BK' (feature 'pillar', program 'measure'): training failed: feature not found "
-            "(non-finite values) at nominal") in out
-    assert "X1: point 'X1' (feature 'sill', program 'measure'): training failed: robot 'meas': IK" in out
+            "at the nominal") in out
+    assert "X1: point 'X1' (feature 'sill', program 'measure'): training failed: " in out
+    assert "robot 'meas' has no joint solution" in out
     robots = out[out.index("application robots"):]
     assert "rejected" not in robots and "flagged" not in robots  # the others correct as usual
 

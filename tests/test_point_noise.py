@@ -87,12 +87,10 @@ def test_heavy_tailed_features_are_characterised_not_optimistically(quiet_robots
     assert np.all(sigma[:2] >= core[:2]), (sigma, core)
 
 
-@pytest.mark.xfail(strict=True, reason="the characterisation's sample covariance of 400 profiles is "
-                   "dominated by rare gross step/lap extraction errors: its position sigma varies "
-                   "several-fold with the seed (issue for point_noise; fix: a robust or larger sample)")
 def test_the_characterisation_is_stable_between_seeds(default_cell):
-    """The station's own characterisation (the cell's seed) against two other seeds: today
-    3.5 um against 21 and 14 um for the sill's first position value."""
+    """The station's own characterisation (the cell's seed) against two other seeds. With a
+    plain sample covariance the rare gross step/lap extraction errors made it 3.5 um against 21
+    and 14 um for the sill's first position value; the robust covariance leaves them out."""
     i = _first_points(default_cell)["sill"]
     seeds = (default_cell.simulation.seed, 0, 1)
     sigma = [np.sqrt(feature_noise(default_cell, np.random.default_rng(seed))[i, 0, 0]) for seed in seeds]
@@ -194,3 +192,16 @@ def test_correction_covariance_is_j_sigma_jt_plus_the_robot_terms(default_cell, 
                                    err_msg=point.name)
         untrained = np.setdiff1d(np.arange(6), idx)
         assert np.all(got[i][untrained] == 0.0) and np.all(got[i][:, untrained] == 0.0)
+
+
+def test_robust_covariance_recovers_a_gaussian_covariance_despite_gross_errors():
+    from pathcorr.correction.point_noise import robust_covariance
+
+    rng = np.random.default_rng(11)
+    A = np.array([[3.0, 0.0, 0.0], [1.0, 2.0, 0.0], [0.5, -0.3, 1.0]]) * 1e-6
+    cov = A @ A.T
+    x = rng.standard_normal((20000, 3)) @ A.T
+    np.testing.assert_allclose(robust_covariance(x), cov, rtol=0.05, atol=0.05 * cov.max())
+    x[::100] += rng.uniform(-1e-3, 1e-3, x[::100].shape)  # 1 % gross errors, ~300 sigmas out
+    assert np.cov(x.T)[0, 0] > 100 * cov[0, 0]
+    np.testing.assert_allclose(robust_covariance(x), cov, rtol=0.05, atol=0.05 * cov.max())

@@ -32,6 +32,39 @@ CHARACTERISATION_PROFILES = 400
 """Profiles simulated per feature to characterise its feature noise."""
 
 
+TRIM = 16.27
+"""Squared Mahalanobis distance (chi-square, 3 DOF, 99.9 %) beyond which a characterisation
+sample is a gross extraction error, not noise."""
+
+
+def robust_covariance(values: np.ndarray, iterations: int = 10) -> np.ndarray:
+    """Covariance (k, k) of the samples ``values`` (n, k) without their gross errors.
+
+    The extractor's rare gross errors (a fraction of a percent of profiles, up to hundreds of
+    sigmas out) would dominate a plain sample covariance and make the characterisation depend
+    on the seed; in a run such a measurement is an outlier the estimate rejects, so the noise
+    the estimate weighs by is the core's. Trimmed at :data:`TRIM` and iterated from the
+    median and MAD, then rescaled by the truncated normal's variance factor
+    ``P(chi2_k < c) / P(chi2_k+2 < c)`` so that Gaussian samples give their covariance.
+    """
+    from scipy.stats import chi2
+
+    x = np.asarray(values, dtype=float)
+    k = x.shape[1]
+    centre = np.median(x, axis=0)
+    scale = 1.4826 * np.median(np.abs(x - centre), axis=0)
+    cov = np.diag(np.maximum(scale, 1e-15) ** 2)
+    factor = chi2.cdf(TRIM, k) / chi2.cdf(TRIM, k + 2)
+    for _ in range(iterations):
+        d = x - centre
+        keep = np.einsum("ni,ij,nj->n", d, np.linalg.pinv(cov), d) < TRIM
+        if keep.sum() <= k:
+            return np.cov(x.T)
+        centre = x[keep].mean(axis=0)
+        cov = np.cov(x[keep].T) * factor
+    return cov
+
+
 def feature_noise(cell: Cell, rng: np.random.Generator, n: int = CHARACTERISATION_PROFILES) -> np.ndarray:
     """Feature-value covariance (N, 3, 3) per correction point, from its feature's nominal view.
 
@@ -52,7 +85,7 @@ def feature_noise(cell: Cell, rng: np.random.Generator, n: int = CHARACTERISATIO
             batch = extract_batch(profiles, f.section.kind)
             values = batch.values[batch.ok]
             if len(values) > max(3, n // 2):
-                by_feature[f.name] = np.cov(values.T) + 1e-12 * np.eye(3)
+                by_feature[f.name] = robust_covariance(values) + 1e-12 * np.eye(3)
                 break
     return np.stack([by_feature[p.feature] for p in points])
 
@@ -69,9 +102,19 @@ def noise_figures(cell: Cell) -> tuple[float, float]:
 
 
 def motion_directions(cell: Cell) -> np.ndarray:
-    """Unit motion direction (N, 3) at each correction point, in its training frame."""
+    """Unit motion direction (N, 3) at each correction point, in its training frame.
+
+    The direction the robot leaves the point in (towards the next point; the last point: the
+    one it came in), since the profile is taken after the trigger latched the pose: at the end
+    of a series that is the way to the next feature, at its first point along its own seam. (A
+    central difference would mix the jump between two features into both of their points.)
+    """
     p = np.array([q.T_wobj_tcp[:3, 3] for q in cell.measurement.points])
-    d = np.gradient(p, axis=0) if len(p) > 1 else np.array([[1.0, 0.0, 0.0]])
+    if len(p) > 1:
+        d = np.diff(p, axis=0)
+        d = np.vstack([d, d[-1:]])
+    else:
+        d = np.array([[1.0, 0.0, 0.0]])
     d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
     return np.einsum("nji,nj->ni", np.stack([q.R_wobj_train for q in cell.measurement.points]), d)
 

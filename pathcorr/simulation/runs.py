@@ -134,9 +134,9 @@ def training_measure(cell: Cell, truth: Truth, i: int, rng: np.random.Generator,
     if configuration is None or q_seed is None:
         plan = plan_measurement(cell)
         configuration, q_seed = plan.configurations[i], plan.q[i]
-    if configuration is None or not np.all(np.isfinite(q_seed)):
-        raise KinematicsError(f"training of point {point.name!r}: the robot cannot reach it")
-    branch = configuration.branch()  # a point at +-180 deg may cross a turn boundary
+    if not np.all(np.isfinite(q_seed)):  # the plan did not reach it: let the IK from home say why
+        q_seed = cell.measurement_robot.home
+    branch = None if configuration is None else configuration.branch()  # turns may cross +-180 deg
     mover = Mover.create(cell, cell.measurement_robot, truth)
     section = cell.workobject.feature(point.feature).section
     what = f"training of point {point.name!r}"
