@@ -41,14 +41,12 @@ XFAIL: dict[tuple[str, str], str] = {
     ("frame-rail-kr210", "joint"): "measured: joint obs/pred 5.24 (2.38 mm observed, 0.45 mm predicted); "
                                    "runs 2, 6, 8 lose the feature at 20-35 points each",
     ("frame-rail-kr210", "kinds"): "measured: vgroove 5.88, fillet, step, lap far above 1.25",
-    ("frame-rail-kr210", "programs"): "measured: weld_rear applied obs/pred 5.80",
     ("frame-rail-kr210", "beyond"): "measured: 9.15 % of applied rows beyond 3 sigma",
     ("generated", "joint"): "measured: 11 of 20 cells outside [0.85, 1.15] (0.52 .. 7.56; random 4 and 14: "
                             "TrainingError, no run)",
     ("generated", "kinds"): "measured: 12 of 20 cells have a kind outside [0.8, 1.25] (0.46 .. 15.1)",
     ("generated", "programs"): "measured: random 8 weld1 1.34, random 9 seal2 1.45, random 15 0.76 / 0.64, "
                                "random 17 6.38; random 4, 14: no run",
-    ("generated", "beyond"): "measured: random 6 11.9 %, random 17 25 % beyond 3 sigma; random 4, 14: no run",
 }
 """(cell, criterion) -> the measured figure of a bound today's code misses (strict xfail)."""
 
