@@ -37,16 +37,15 @@ pytestmark = pytest.mark.slow
 RUNS, GENERATED, GEN_RUNS, SEED = 12, 20, 4, 20261217
 CRITERIA = ("joint", "kinds", "programs", "beyond")
 XFAIL: dict[tuple[str, str], str] = {
-    ("default", "kinds"): "measured 2026-12-17: lap obs/pred 0.77 (12 runs)",
-    ("frame-rail-kr210", "joint"): "measured: joint obs/pred 5.24 (2.38 mm observed, 0.45 mm predicted); "
-                                   "runs 2, 6, 8 lose the feature at 20-35 points each",
-    ("frame-rail-kr210", "kinds"): "measured: vgroove 5.88, fillet, step, lap far above 1.25",
-    ("frame-rail-kr210", "beyond"): "measured: 9.15 % of applied rows beyond 3 sigma",
-    ("generated", "joint"): "measured: 11 of 20 cells outside [0.85, 1.15] (0.52 .. 7.56; random 4 and 14: "
-                            "TrainingError, no run)",
-    ("generated", "kinds"): "measured: 12 of 20 cells have a kind outside [0.8, 1.25] (0.46 .. 15.1)",
-    ("generated", "programs"): "measured: random 8 weld1 1.34, random 9 seal2 1.45, random 15 0.76 / 0.64, "
-                               "random 17 6.38; random 4, 14: no run",
+    ("default", "kinds"): "measured 2026-12-17 (after the motion-direction fix): fillet obs/pred 1.28 (12 runs)",
+    ("frame-rail-kr210", "joint"): "measured: joint obs/pred 3.78 (1.88 mm observed, 0.50 mm predicted); "
+                                   "150 points of 12 runs lose their feature (corrections beyond the view)",
+    ("frame-rail-kr210", "kinds"): "measured: step 4.72, and the other kinds far above 1.25",
+    ("frame-rail-kr210", "beyond"): "measured: 1.20 % of applied rows beyond 3 sigma",
+    ("generated", "joint"): "measured: 13 of 20 cells outside [0.85, 1.15] (0.75 .. 2.21)",
+    ("generated", "kinds"): "measured: 13 of 20 cells have a kind outside [0.8, 1.25] (0.69 .. 3.02)",
+    ("generated", "programs"): "measured: random 8 weld1 1.34, random 9 seal2 1.44, random 14 weld1 0.73, "
+                               "random 15 0.76 / 0.64",
 }
 """(cell, criterion) -> the measured figure of a bound today's code misses (strict xfail)."""
 
