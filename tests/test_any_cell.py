@@ -37,7 +37,7 @@ pytestmark = pytest.mark.slow
 RUNS, GENERATED, GEN_RUNS, SEED = 12, 20, 4, 20261217
 CRITERIA = ("joint", "kinds", "programs", "beyond")
 XFAIL: dict[tuple[str, str], str] = {
-    ("default", "kinds"): "measured 2026-12-17 (after the motion-direction fix): fillet obs/pred 1.28 (12 runs)",
+    ("default", "kinds"): "measured 2026-12-17 (after the motion-direction fix): fillet obs/pred 1.28",
     ("frame-rail-kr210", "joint"): "measured: joint obs/pred 3.78 (1.88 mm observed, 0.50 mm predicted); "
                                    "150 points of 12 runs lose their feature (corrections beyond the view)",
     ("frame-rail-kr210", "kinds"): "measured: step 4.72, and the other kinds far above 1.25",
