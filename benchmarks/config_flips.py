@@ -25,31 +25,18 @@ from pathlib import Path
 import numpy as np
 
 from pathcorr.cell.loader import load_cell
-from pathcorr.cell.model import Cell, build_robot
+from pathcorr.cell.model import Cell
 from pathcorr.correction.configuration_check import CONFIG_CHANGED
 from pathcorr.correction.station import Station
 from pathcorr.correction.training import training_offsets
-from pathcorr.kinematics.configuration import Configuration, configuration_of, ik_near_home
 from pathcorr.simulation.montecarlo import _to_training, _trained_variance
-from pathcorr.simulation.runs import Mover, run_truth, training_measure
+from pathcorr.simulation.runs import home_configurations, run_truth, training_measure
 from pathcorr.simulation.sensor_source import SimulatedSensor
 from pathcorr.simulation.truth import draw_truth
 from pathcorr.stats import rms
 from pathcorr.texttables import table
 
 UPRIGHT = Path(__file__).resolve().parent.parent / "tests" / "data" / "upright-irb2400.toml"
-
-
-def home_configurations(cell: Cell) -> list[tuple[Configuration, np.ndarray]]:
-    """Per point the configuration and joints of its IK from home (training point by point)."""
-    robot = build_robot(cell.measurement_robot)
-    mover = Mover(cell.measurement_robot, robot, robot, cell.workobject.T_world_wobj,
-                  cell.measurement_robot.home.copy())
-    out = []
-    for p in cell.measurement.points:
-        q = ik_near_home(robot, mover.flange_pose(p.T_wobj_tcp), cell.measurement_robot.home, p.name)
-        out.append((configuration_of(robot, q), q))
-    return out
 
 
 class HomeTrainedSensor(SimulatedSensor):

@@ -163,7 +163,8 @@ UPRIGHT = Path(__file__).resolve().parent / "data" / "upright-irb2400.toml"
 
 
 def test_upright_cell_is_flip_prone_from_home_but_trained_in_the_plans_branch():
-    from benchmarks.config_flips import home_configurations
+    from pathcorr.simulation.runs import home_configurations
+
     cell = load_cell(UPRIGHT)
     plan = plan_measurement(cell)
     home = home_configurations(cell)

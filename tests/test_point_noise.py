@@ -157,15 +157,27 @@ def test_motion_directions_are_the_path_tangents_in_the_training_frames(default_
     line = _on_path(default_cell, np.array([0.3, 0.1, 0.2]) + 0.05 * np.arange(n)[:, None] * along)
     np.testing.assert_allclose(motion_directions(line), np.einsum("nji,j->ni", R, along), atol=1e-12)
 
-    # equally spaced on a circle: at an inner point the central difference is the tangent
+    # equally spaced on a circle: the direction the robot leaves each point in is the chord to
+    # the next point, half a step ahead of the tangent (the last point: the chord it came in)
     phi = np.linspace(0.0, 1.5, n)
     circle = _on_path(default_cell, np.stack([np.cos(phi), np.sin(phi), np.zeros(n)], axis=1))
-    tangent = np.stack([-np.sin(phi), np.cos(phi), np.zeros(n)], axis=1)
+    half = phi + 0.5 * (phi[1] - phi[0])
+    half[-1] = phi[-1] - 0.5 * (phi[1] - phi[0])
+    leaving = np.stack([-np.sin(half), np.cos(half), np.zeros(n)], axis=1)
     got = np.einsum("nij,nj->ni", R, motion_directions(circle))  # back in wobj axes
-    np.testing.assert_allclose(got[1:-1], tangent[1:-1], atol=1e-12)
-    step = phi[1] - phi[0]  # the end points take the chord: half a step off the tangent
-    angles = np.arccos(np.clip(np.sum(got[[0, -1]] * tangent[[0, -1]], axis=1), -1, 1))
-    np.testing.assert_allclose(angles, step / 2, rtol=1e-6)
+    np.testing.assert_allclose(got, leaving, atol=1e-12)
+
+
+def test_the_last_point_of_a_series_moves_towards_the_next_feature(default_cell):
+    points = default_cell.measurement.points
+    last_sill = max(i for i, p in enumerate(points) if p.feature == "sill")
+    d = points[last_sill].R_wobj_train @ motion_directions(default_cell)[last_sill]  # wobj axes
+    jump = points[last_sill + 1].T_wobj_tcp[:3, 3] - points[last_sill].T_wobj_tcp[:3, 3]
+    np.testing.assert_allclose(d, jump / np.linalg.norm(jump), atol=1e-12)
+    first_roof = last_sill + 1  # ... and the first point of the next along its own seam
+    d = points[first_roof].R_wobj_train @ motion_directions(default_cell)[first_roof]
+    seam = points[first_roof + 1].T_wobj_tcp[:3, 3] - points[first_roof].T_wobj_tcp[:3, 3]
+    np.testing.assert_allclose(d, seam / np.linalg.norm(seam), atol=1e-12)
 
 
 def test_correction_covariance_is_j_sigma_jt_plus_the_robot_terms(default_cell, default_job):
@@ -179,7 +191,7 @@ def test_correction_covariance_is_j_sigma_jt_plus_the_robot_terms(default_cell, 
     repeatability = np.sqrt(2.0 / 3.0) * cell.measurement_robot.accuracy.repeatability
     timing = np.hypot(cell.sensor.trigger_latency, cell.sensor.trigger_jitter)
     p = np.array([q.T_wobj_tcp[:3, 3] for q in cell.measurement.points])
-    chord = np.concatenate([p[1:2] - p[:1], p[2:] - p[:-2], p[-1:] - p[-2:-1]])
+    chord = np.concatenate([p[1:] - p[:-1], p[-1:] - p[-2:-1]])  # towards the next point
     for i, (point, t) in enumerate(zip(cell.measurement.points, trainings, strict=True)):
         idx = dof_indices(point.dofs)
         want = np.zeros((6, 6))

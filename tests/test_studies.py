@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -131,7 +132,11 @@ def test_estimators_joint_reaches_the_bound(studies) -> None:
     assert get("application points", "joint estimate") == pytest.approx(get("application points", "bound"),
                                                                         rel=0.2)
     text = (out / "README.md").read_text(encoding="utf-8")
-    assert f"{joint:.4f} mm" in text and f"{bound:.4f} mm" in text
+    # the answer quotes the table's figures (each side rounded on its own: compare to 1e-4 mm)
+    said = re.search(r"the joint estimate is ([0-9.]+) mm RMS.*the bound is ([0-9.]+) mm", text)
+    assert said, text
+    assert float(said.group(1)) == pytest.approx(joint, abs=1e-4)
+    assert float(said.group(2)) == pytest.approx(bound, abs=1e-4)
 
 
 def test_unknown_study_lists_the_valid_ones(capsys) -> None:

@@ -140,7 +140,9 @@ def runs_show(args: argparse.Namespace) -> int:
         except ArchiveError as exc:
             note = f"(all DOFs shown: {exc})"
     print(run_detail(run, dofs, note))
-    print("\n".join(_archived_outcomes(archive, run)))
+    outcomes = _archived_outcomes(archive, run)
+    if outcomes:
+        print("\n".join(outcomes))
     return 0
 
 

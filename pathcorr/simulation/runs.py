@@ -23,7 +23,13 @@ from pathcorr.cell.model import Cell, RobotConfig, build_robot
 from pathcorr.correction.pipeline import RawRun
 from pathcorr.errors import KinematicsError
 from pathcorr.geometry import apply_correction, dof_indices, inverse, rotate_correction
-from pathcorr.kinematics.configuration import Configuration, ik_in_configuration, walk_configured
+from pathcorr.kinematics.configuration import (
+    Configuration,
+    configuration_of,
+    ik_in_configuration,
+    ik_near_home,
+    walk_configured,
+)
 from pathcorr.kinematics.robot import Robot
 from pathcorr.sensor.laser import simulate_profile, simulate_profiles
 from pathcorr.simulation.motion import FlyByPath
@@ -275,3 +281,17 @@ def without_noise(cell: Cell) -> Cell:
     wobj = replace(cell.workobject, placement_sigma=np.zeros(6), production_sigma=np.zeros(6))
     sim = replace(cell.simulation, robot_errors=False, placement=None, deviations=None)
     return replace(cell, sensor=sensor, workobject=wobj, simulation=sim)
+
+
+def home_configurations(cell: Cell) -> list[tuple[Configuration, np.ndarray]]:
+    """Per point the configuration and joints (nq,) of its IK solved from home on its own, as a
+    training point by point would reach it (what the motion plan avoids: the branch may differ
+    from the program's)."""
+    robot = build_robot(cell.measurement_robot)
+    mover = Mover(cell.measurement_robot, robot, robot, cell.workobject.T_world_wobj,
+                  cell.measurement_robot.home.copy())
+    out = []
+    for p in cell.measurement.points:
+        q = ik_near_home(robot, mover.flange_pose(p.T_wobj_tcp), cell.measurement_robot.home, p.name)
+        out.append((configuration_of(robot, q), q))
+    return out
