@@ -15,18 +15,18 @@ from __future__ import annotations
 
 import argparse
 import re
-from pathlib import Path
 
 import numpy as np
 
-from pathcorr.cell.loader import load_cell
+from pathcorr.cell.loader import default_cell_path, load_cell
 from pathcorr.simulation.calibration import CellCalibration, calibrate
 from pathcorr.simulation.random_cell import random_cell
 from pathcorr.texttables import table
 
 SHIPPED = ("default", "upright-panel-irb2400", "frame-rail-kr210", "floor-pan-m20ia")
 """The cells under cells/ the harness runs (file stems)."""
-CELLS_DIR = Path(__file__).resolve().parents[1] / "cells"
+CELLS_DIR = default_cell_path().parent
+"""The shipped cells: installed beside the embedded default (package data), or the checkout's."""
 
 
 def within(c: CellCalibration) -> bool:

@@ -10,13 +10,12 @@ its measuring range sees no feature).
 from __future__ import annotations
 
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 from test_interface_session import SessionLink, Wire, start_measuring, train_directly
 
-from pathcorr.cell.loader import load_cell
+from pathcorr.cell.loader import default_cell_path, load_cell
 from pathcorr.cli import main
 from pathcorr.correction.isolation import gate_offsets, reported_gates
 from pathcorr.correction.point_noise import cell_feature_noise
@@ -189,7 +188,7 @@ UNREACHABLE = ('[[programs.measure.points]]\nname = "X1"\nfeature = "sill"\nat_m
 
 def cell_text_with(*points: str) -> str:
     """The default cell file with ``points`` first in the measurement program."""
-    text = (Path(__file__).parents[1] / "cells" / "default.toml").read_text(encoding="utf-8")
+    text = default_cell_path().read_text(encoding="utf-8")
     assert FIRST_SERIES in text
     return text.replace(FIRST_SERIES, "".join(points) + FIRST_SERIES, 1)
 
