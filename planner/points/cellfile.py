@@ -1,23 +1,20 @@
 """The planned cell file: a cell file (TOML) with a plan's correction points, in mm and deg.
 
 :func:`planned_cell_data` puts the plan's points into a parsed cell file,
-:func:`planned_cell_text` writes it as TOML text with :func:`dumps_toml`, a writer for the
-subset of TOML the cell files use.
+:func:`planned_cell_text` writes it as TOML text (:func:`pathcorr.cell.toml_text.cell_toml`, the
+project's one writer of the TOML the cell files use; ``dumps_toml`` is its name here).
 """
 
 from __future__ import annotations
 
 import copy
-import json
-import math
 import os
-import re
 from pathlib import Path
 
 import numpy as np
 
 from pathcorr.cell.model import R_FEATURE_SENSOR, CorrectionPoint
-from pathcorr.errors import PlanningError
+from pathcorr.cell.toml_text import cell_toml as dumps_toml
 from pathcorr.geometry import inverse, kuka_abc_from_rotation
 
 from .selection import PointsPlan
@@ -74,57 +71,3 @@ def _point_table(p: CorrectionPoint) -> dict:
     return out
 
 
-_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
-
-
-def _string(v: str) -> str:
-    """A TOML basic string: JSON escapes every control character but DEL, which TOML forbids too."""
-    return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
-
-
-def _key(k: str) -> str:
-    return k if _BARE_KEY.fullmatch(k) else _string(k)
-
-
-def _value(v: object) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if not math.isfinite(v):
-            raise PlanningError(f"cannot write the non-finite number {v!r} to a cell file")
-        return repr(v)
-    if isinstance(v, str):
-        return _string(v)
-    if isinstance(v, list):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + " }"
-    raise PlanningError(f"cannot write a {type(v).__name__} to a cell file")
-
-
-def _is_table_array(v: object) -> bool:
-    return isinstance(v, list) and len(v) > 0 and all(isinstance(x, dict) for x in v)
-
-
-def _emit(table: dict, path: list[str], lines: list[str]) -> None:
-    for k, v in table.items():
-        if not isinstance(v, dict) and not _is_table_array(v):
-            lines.append(f"{_key(k)} = {_value(v)}")
-    for k, v in table.items():
-        if isinstance(v, dict):
-            lines += ["", "[" + ".".join(_key(p) for p in [*path, k]) + "]"]
-            _emit(v, [*path, k], lines)
-        elif _is_table_array(v):
-            for entry in v:
-                lines += ["", "[[" + ".".join(_key(p) for p in [*path, k]) + "]]"]
-                _emit(entry, [*path, k], lines)
-
-
-def dumps_toml(data: dict, header: str = "") -> str:
-    """TOML text of a parsed cell file ``data`` (tables, arrays of tables, strings, numbers,
-    booleans, arrays); ``tomllib.loads`` gives ``data`` back. ``header`` lines become comments."""
-    lines = [f"# {line}".rstrip() for line in header.splitlines()]
-    _emit(data, [], lines)
-    return "\n".join(lines).lstrip("\n") + "\n"
