@@ -29,7 +29,7 @@ from pathcorr.cell.model import Cell
 from pathcorr.correction.configuration_check import CONFIG_CHANGED
 from pathcorr.correction.station import Station
 from pathcorr.correction.training import training_offsets
-from pathcorr.simulation.montecarlo import _to_training, _trained_variance
+from pathcorr.simulation.montecarlo import to_training, trained_variance
 from pathcorr.simulation.runs import home_configurations, run_truth, training_measure
 from pathcorr.simulation.sensor_source import SimulatedSensor
 from pathcorr.simulation.truth import draw_truth
@@ -77,9 +77,9 @@ def run_mode(cell: Cell, mode: str, runs: int, seed: int) -> dict[str, float]:
         c = result.corrections
         ok = c.features.ok
         e8.append(np.linalg.norm((c.eq8 - truth.trained)[ok, :3], axis=1))
-        joint.append(np.linalg.norm((_to_training(cell, result.estimate.corrections) - truth.trained)[:, :3],
+        joint.append(np.linalg.norm((to_training(cell, result.estimate.corrections) - truth.trained)[:, :3],
                                     axis=1))
-        pred.append(_trained_variance(cell, result.estimate.cov))
+        pred.append(trained_variance(cell, result.estimate.cov))
         flagged.append(sum(reason == CONFIG_CHANGED for reason in c.features.reason))
     j, p = rms(np.concatenate(joint)), float(np.sqrt(np.mean(np.concatenate(pred))))
     return {"other": other, "flagged": float(np.mean(flagged)), "eq8": rms(np.concatenate(e8)),

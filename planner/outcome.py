@@ -11,8 +11,10 @@ exit codes are built from it (``pathcorr run``, ``pathcorr runs show``).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
+from pathcorr.cell.model import Cell
 from planner.table import CorrectionTable
 
 STOP_EXIT = 4
@@ -59,6 +61,15 @@ def program_outcome(table: CorrectionTable, tolerance: float, on_reject: str) ->
         predicted=tuple(r.name for r in rows if r.status == "predicted"),
         out_of_tolerance=tuple((r.name, r.sigma * 1e3) for r in rows if r.sigma > tolerance),
     )
+
+
+def run_outcomes(cell: Cell, tables: Mapping[str, CorrectionTable]) -> list[ProgramOutcome]:
+    """The :class:`ProgramOutcome` of each table of a run, judged with ``cell``'s robots."""
+    out = []
+    for table in tables.values():
+        robot = cell.robot(table.robot)
+        out.append(program_outcome(table, robot.process_tolerance, robot.on_reject))
+    return out
 
 
 def _names(names: tuple[str, ...], most: int = 12) -> str:

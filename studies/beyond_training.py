@@ -22,7 +22,7 @@ import numpy as np
 
 from pathcorr.cell.loader import default_cell_path, parse_cell
 from pathcorr.simulation.controller import measure, train_station
-from pathcorr.simulation.montecarlo import _to_training, _trained_variance
+from pathcorr.simulation.montecarlo import to_training, trained_variance
 from pathcorr.simulation.runs import run_truth
 from pathcorr.simulation.sensor_source import SimulatedSensor
 from pathcorr.simulation.truth import draw_truth
@@ -53,9 +53,9 @@ def run(cell, runs: int, seed: int) -> dict[str, np.ndarray]:
         if r:
             sensor.truth = draw_truth(cell, sensor.rng, robots=sensor.truth.robots)
         result = measure(station, sensor, f"wo-{r}")
-        e = _to_training(cell, result.estimate.corrections) - run_truth(cell, sensor.truth).trained
+        e = to_training(cell, result.estimate.corrections) - run_truth(cell, sensor.truth).trained
         err2.append(np.sum(e[:, :3] ** 2, axis=1))
-        var.append(_trained_variance(cell, result.estimate.cov))
+        var.append(trained_variance(cell, result.estimate.cov))
         flagged.append(result.corrections.beyond_training)
     return {"err2": np.array(err2), "var": np.array(var), "flagged": np.array(flagged)}
 

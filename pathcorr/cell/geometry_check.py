@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pathcorr.cell.model import Cell, build_robot
+from pathcorr.correction.point_noise import cell_feature_noise
 from pathcorr.correction.training import train_from_samples, training_offsets
 from pathcorr.features import extract_batch
 from pathcorr.geometry import apply_correction, inverse, rotate_correction
@@ -43,7 +44,7 @@ def _reach(cell: Cell) -> list[GeometryProblem]:
         robot = build_robot(config)
         T = np.stack([inverse(config.T_world_base) @ cell.workobject.T_world_wobj @ p.T_wobj_tcp
                       @ inverse(config.T_flange_tcp) for p in points])
-        wanted = [getattr(p, "configuration", None) for p in points]
+        wanted = [p.configuration if program == "measure" else None for p in points]
         _, _, failed = walk_configured(robot, T, wanted, config.home, [p.name for p in points])
         for p, why in zip(points, failed, strict=True):
             if why:
@@ -59,7 +60,10 @@ def _view_and_posedness(cell: Cell) -> list[GeometryProblem]:
     spec = replace(cell.sensor.spec, noise_sigma=0.0, outlier_fraction=0.0, dropout_fraction=0.0)
     T_tcp_sensor = inverse(cell.sensor.T_sensor_tcp)
     rng = np.random.default_rng(0)
-    for p in cell.measurement.points:
+    # the feature noise the station weighs the training by (NaN for a feature no point sees:
+    # those points fail at their nominal view before it is used)
+    sigma = np.sqrt(np.diagonal(cell_feature_noise(cell), axis1=1, axis2=2))
+    for i, p in enumerate(cell.measurement.points):
         where = f"programs.measure: point {p.name!r} (feature {p.feature!r})"
         feature = cell.workobject.feature(p.feature)
         offsets = training_offsets(p.dofs, dict(zip(p.dofs, p.steps, strict=True)))
@@ -79,19 +83,13 @@ def _view_and_posedness(cell: Cell) -> list[GeometryProblem]:
                                               f"training's elemental moves: {moves}; reduce the steps "
                                               "(step_mm / step_deg) or change the point's tilt_deg"))
             continue
-        training = train_from_samples(offsets, batch.values, p.dofs, value_sigma=_sigma(cell))
+        training = train_from_samples(offsets, batch.values, p.dofs, value_sigma=sigma[i])
         if training.ill_posed_dofs:
             out.append(GeometryProblem(where, f"the sensor cannot see {', '.join(training.ill_posed_dofs)} "
                                               f"(rank {training.rank} of {len(p.dofs)}): leave "
                                               f"{'it' if len(training.ill_posed_dofs) == 1 else 'them'} out "
                                               "of the point's dofs, or they are left to the prior"))
     return out
-
-
-def _sigma(cell: Cell) -> np.ndarray:
-    """A feature-value 1-sigma (3,) m, m, rad from the sensor's range noise (the weighting of S)."""
-    s = max(cell.sensor.spec.noise_sigma, 1e-6)
-    return np.array([s, s, s / 0.01])  # an angle from ~10 mm of surface
 
 
 def _move(offset: np.ndarray) -> str:

@@ -153,7 +153,7 @@ def _archived_outcomes(archive, run) -> list[str]:
     from pathcorr.archive.results import PIPELINE, read_tables
     from pathcorr.cell.loader import parse_cell_text
     from pathcorr.errors import ArchiveError, CellError
-    from planner.outcome import outcome_lines, program_outcome
+    from planner.outcome import outcome_lines, run_outcomes
 
     if PIPELINE not in run.results or run.cell_id is None:
         return []
@@ -163,11 +163,8 @@ def _archived_outcomes(archive, run) -> list[str]:
         tables = read_tables(run.results[PIPELINE])
     except (ArchiveError, CellError) as exc:
         return ["", f"what each robot got: not judged ({exc})"]
-    lines = ["", "what each robot got:"]
-    for t in tables.values():
-        robot = cell.robot(t.robot)
-        lines += outcome_lines(program_outcome(t, robot.process_tolerance, robot.on_reject))
-    return lines
+    return ["", "what each robot got:",
+            *(line for o in run_outcomes(cell, tables) for line in outcome_lines(o))]
 
 
 RUNS_FAILED = 3

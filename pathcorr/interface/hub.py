@@ -62,7 +62,7 @@ Background = Callable[[Work, Done], None]
 """``background(work, done)``: run ``work()`` off the caller, then ``done(result or exception)``."""
 
 
-class Session(Protocol):
+class Owner(Protocol):
     """What the hub needs of a robot's session (:class:`pathcorr.interface.session.Session`):
     an owner token that names its peer and client in the log, and whose state the hub resets
     when another session takes its training or run over."""
@@ -148,7 +148,7 @@ def wire_row(row) -> m.CorrectionRow:
 @dataclass
 class _OpenTraining:
     point: int
-    owner: Session
+    owner: Owner
     samples: int = 0
     failed: list[str] = field(default_factory=list)
 
@@ -157,7 +157,7 @@ class _OpenTraining:
 class _OpenRun:
     workobject: str
     run_id: int
-    owner: Session | None
+    owner: Owner | None
     measured: set[int] = field(default_factory=set)
 
 
@@ -191,7 +191,7 @@ class Hub:
         self._programs = {a.name: a for a in self.cell.applications}
 
     # ------------------------------------------------------------ ownership
-    def release(self, session: Session) -> None:
+    def release(self, session: Owner) -> None:
         """``session`` ends or says HELLO: drop its training, keep its run open for later."""
         if self.training is not None and self.training.owner is session:
             log.info("%s: training of %s dropped", session.peer, self.point_names[self.training.point])
@@ -202,7 +202,7 @@ class Hub:
                      session.peer, self.run.run_id, self.run.workobject, len(self.run.measured),
                      len(self.point_names), self.run.workobject)
 
-    def abort(self, session: Session) -> None:
+    def abort(self, session: Owner) -> None:
         """ABORT: drop what ``session`` has open (nothing in READY)."""
         if self.training is not None and self.training.owner is session:
             self.training = None
@@ -210,7 +210,7 @@ class Hub:
             log.info("%s: run %d of %r dropped by ABORT", session.peer, self.run.run_id, self.run.workobject)
             self.run = None
 
-    def _take_over(self, owner: Session | None, session: Session, what: str) -> None:
+    def _take_over(self, owner: Owner | None, session: Owner, what: str) -> None:
         if owner is not None and owner is not session:
             log.warning("%s: %s taken over from %s (client %r)", session.peer, what, owner.peer, owner.client)
             owner.state = m.SessionState.READY
@@ -222,7 +222,7 @@ class Hub:
                                          "computed; ask again")
 
     # ------------------------------------------------------------ training
-    def train_begin(self, session: Session, point: int) -> None:
+    def train_begin(self, session: Owner, point: int) -> None:
         """TRAIN_BEGIN of correction point ``point`` (0-based) by ``session``."""
         self._not_busy("TRAIN_BEGIN")
         self.station.train_begin(point)
@@ -230,13 +230,13 @@ class Hub:
             self._take_over(self.training.owner, session, "training")
         self.training = _OpenTraining(point, session)
 
-    def _own_training(self, session: Session, what: str) -> _OpenTraining:
+    def _own_training(self, session: Owner, what: str) -> _OpenTraining:
         self._not_busy(what)
         if self.training is None or self.training.owner is not session:
             raise refuse(ErrorCode.OUT_OF_ORDER, f"{what}: this session has no open training")
         return self.training
 
-    def measure_at(self, session: Session, offset: tuple[float, ...]) -> None:
+    def measure_at(self, session: Owner, offset: tuple[float, ...]) -> None:
         """MEASURE_AT: one sample at ``offset`` (mm/deg, wobj axes); a failed one fails TRAIN_END."""
         t = self._own_training(session, "MEASURE_AT")
         try:
@@ -247,7 +247,7 @@ class Hub:
             t.failed.append(str(exc))
         t.samples += 1
 
-    def train_end(self, session: Session) -> m.TrainResult:
+    def train_end(self, session: Owner) -> m.TrainResult:
         """TRAIN_END: fit the point (FAILED keeps its previous training) and say how it went."""
         t = self._own_training(session, "TRAIN_END")
         point = self.cell.measurement.points[t.point]
@@ -273,7 +273,7 @@ class Hub:
                              len(training.samples.offsets))
 
     # ------------------------------------------------------------ runs
-    def run_begin(self, session: Session, workobject: str) -> None:
+    def run_begin(self, session: Owner, workobject: str) -> None:
         """RUN_BEGIN: continue the open run of ``workobject``, or start a new one."""
         self._not_busy("RUN_BEGIN")
         run = self.run
@@ -290,12 +290,12 @@ class Hub:
             self._take_over(run.owner, session, f"run {run.run_id}")
         self.run = _OpenRun(workobject, run_id, session)
 
-    def _own_run(self, session: Session, what: str) -> _OpenRun:
+    def _own_run(self, session: Owner, what: str) -> _OpenRun:
         if self.run is None or self.run.owner is not session:
             raise refuse(ErrorCode.OUT_OF_ORDER, f"{what}: this session has no open run")
         return self.run
 
-    def measure_point(self, session: Session, point: int, pose_mm_deg: tuple[float, ...],
+    def measure_point(self, session: Owner, point: int, pose_mm_deg: tuple[float, ...],
                       trigger: int) -> None:
         """MEASURE_POINT: the pose reported at trigger ``trigger`` at ``point`` (0-based), as
         the wire gives it (``X, Y, Z, A, B, C`` in mm, deg, work-object frame)."""
@@ -303,7 +303,7 @@ class Hub:
         self.station.measure_point(point, pose_from_kuka(np.array(pose_mm_deg)), trigger)
         run.measured.add(point)
 
-    def run_end(self, session: Session) -> None:
+    def run_end(self, session: Owner) -> None:
         """RUN_END: every point measured? Then compute the corrections in the background."""
         run = self._own_run(session, "RUN_END")
         missing = [n for i, n in enumerate(self.point_names)

@@ -30,7 +30,7 @@ import numpy as np
 from pathcorr.cell.model import Cell
 from pathcorr.simulation.apply import applied_errors
 from pathcorr.simulation.controller import measure, train_station
-from pathcorr.simulation.montecarlo import _to_training, _trained_variance
+from pathcorr.simulation.montecarlo import to_training, trained_variance
 from pathcorr.simulation.runs import run_truth
 from pathcorr.simulation.sensor_source import SimulatedSensor
 from pathcorr.simulation.truth import draw_robots, draw_truth
@@ -130,9 +130,9 @@ def calibrate(cell: Cell, runs: int, seed: int = 0) -> CellCalibration:
                 sensor.truth = draw_truth(cell, sensor.rng, robots=robots)
             result = measure(station, sensor, f"wo-{r}")
             truth = run_truth(cell, sensor.truth)
-            joint = _to_training(cell, result.estimate.corrections) - truth.trained
+            joint = to_training(cell, result.estimate.corrections) - truth.trained
             sq.append(np.sum(joint[:, :3] ** 2, axis=1))
-            var.append(_trained_variance(cell, result.estimate.cov))
+            var.append(trained_variance(cell, result.estimate.cov))
             kinds.extend(point_kind)
             features = result.corrections.features
             for i in np.flatnonzero(~features.ok):

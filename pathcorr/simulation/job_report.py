@@ -12,7 +12,7 @@ from pathcorr.geometry import correction_to_mm_deg, dof_indices
 from pathcorr.simulation.job import JobResult, Score
 from pathcorr.stats import rms
 from pathcorr.texttables import table
-from planner.outcome import ProgramOutcome, outcome_lines, program_outcome
+from planner.outcome import ProgramOutcome, outcome_lines, run_outcomes
 
 RUN_JSON_FORMAT = "pathcorr-run/1"
 
@@ -96,11 +96,7 @@ def _status_counts(table) -> str:
 
 def outcomes(result: JobResult) -> list[ProgramOutcome]:
     """What each application program's robot gets, row by row (:mod:`planner.outcome`)."""
-    out = []
-    for program in result.cell.applications:
-        robot = result.cell.robot(program.robot)
-        out.append(program_outcome(result.run.tables[program.name], robot.process_tolerance, robot.on_reject))
-    return out
+    return run_outcomes(result.cell, {p.name: result.run.tables[p.name] for p in result.cell.applications})
 
 
 def robot_table(result: JobResult) -> str:

@@ -25,7 +25,7 @@ from pathcorr.simulation.truth import draw_truth
 from pathcorr.stats import rms
 
 
-def _to_training(cell: Cell, c_wobj: np.ndarray) -> np.ndarray:
+def to_training(cell: Cell, c_wobj: np.ndarray) -> np.ndarray:
     """Corrections (N, 6) in wobj axes -> training frames, untrained DOFs zeroed."""
     out = np.zeros_like(c_wobj)
     for i, p in enumerate(cell.measurement.points):
@@ -36,7 +36,7 @@ def _to_training(cell: Cell, c_wobj: np.ndarray) -> np.ndarray:
     return out
 
 
-def _trained_variance(cell: Cell, cov_wobj: np.ndarray) -> np.ndarray:
+def trained_variance(cell: Cell, cov_wobj: np.ndarray) -> np.ndarray:
     """Variance (N,) summed over each point's trained translations, training frame."""
     out = np.zeros(len(cov_wobj))
     for i, p in enumerate(cell.measurement.points):
@@ -150,11 +150,11 @@ def monte_carlo(
         c = result.corrections
         eq7.append(c.eq7 - truth.trained)
         eq8.append(c.eq8 - truth.trained)
-        joint.append(_to_training(cell, result.estimate.corrections) - truth.trained)
-        pred.append(_trained_variance(cell, result.estimate.cov))
+        joint.append(to_training(cell, result.estimate.corrections) - truth.trained)
+        pred.append(trained_variance(cell, result.estimate.cov))
         if with_bound:
             _, cov = station.correction_models()
-            bnd.append(_trained_variance(cell, bound(estimation_problem(cell, c, cov))))
+            bnd.append(trained_variance(cell, bound(estimation_problem(cell, c, cov))))
         failed.append(~c.features.ok)
         inj_fail.append(corrupted.last_failed)
         inj_out.append(corrupted.last_outliers)
