@@ -19,6 +19,7 @@ from pathcorr.cell.loader import default_cell_path, load_cell
 from pathcorr.cli import main
 from pathcorr.correction.isolation import gate_offsets, reported_gates
 from pathcorr.correction.point_noise import cell_feature_noise
+from pathcorr.correction.pointwise import EXTRAPOLATION_LIMIT
 from pathcorr.correction.station import Station
 from pathcorr.errors import KinematicsError
 from pathcorr.geometry import pose_to_kuka
@@ -245,3 +246,40 @@ def test_a_training_failed_over_the_wire_costs_that_point_only(default_cell):
                              "program 'measure'): training failed: feature not found")
     assert np.flatnonzero(~run.corrections.features.ok).tolist() == [blind]
     assert np.all(np.isfinite(run.estimate.corrections[blind]))
+
+
+class ShiftedSensor:
+    """The simulator as a sensor, with point ``point``'s run profile moved ``dy`` (m) along
+    the laser line: its feature change stands for a displacement of ``dy`` across the seam."""
+
+    def __init__(self, sensor: SimulatedSensor, point: int, dy: float) -> None:
+        self.sensor, self.point, self.dy = sensor, point, dy
+        self.plan = sensor.plan
+
+    def training_profile(self, point: int, offset: np.ndarray) -> np.ndarray:
+        return self.sensor.training_profile(point, offset)
+
+    def run_profiles(self, triggers: np.ndarray) -> np.ndarray:
+        profiles = self.sensor.run_profiles(triggers).copy()
+        profiles[self.point, :, 0] += self.dy
+        return profiles
+
+
+@pytest.mark.parametrize(("steps", "failed"), [(2.0, False), (5.0, True)])
+def test_a_point_far_beyond_its_training_is_failed_and_named(default_cell, steps, failed):
+    cell, bad = default_cell, 12
+    point = cell.measurement.points[bad]
+    step = max(s for d, s in zip(point.dofs, point.steps, strict=True) if d in ("y", "z"))
+    sensor = ShiftedSensor(SimulatedSensor(cell, 3), bad, steps * step)
+    station = train_station(cell, sensor)
+    result = measure(station, sensor, "WO-1")
+    reason = result.corrections.features.reason[bad]
+    assert (not result.corrections.features.ok[bad]) == failed, reason
+    if failed:  # named, with its excursion; the rest of the run is measured and estimated
+        assert f"point {point.name!r}" in reason and "far beyond the trained range" in reason
+        assert "elemental steps (limit 3)" in reason
+        assert np.all(np.delete(result.corrections.features.ok, bad))
+        assert np.all(np.isfinite(result.estimate.corrections[bad]))
+    else:  # within the limit: measured, flagged beyond-training by its excursion
+        assert result.corrections.beyond_training[bad]
+        assert 1.0 < result.corrections.range_ratio[bad] <= EXTRAPOLATION_LIMIT

@@ -6,7 +6,11 @@ A correction point can fail for a whole run without the run failing:
   could not reach its pose): the point is *untrained* and never measured;
 * the robot could not reach it in the measurement run;
 * its feature was not found in the run's profile (:class:`pathcorr.correction.pipeline.Features`);
-* the pose the robot reported at its trigger is absurd (:func:`gate_offsets`).
+* the pose the robot reported at its trigger is absurd (:func:`gate_offsets`);
+* its measured feature change stands for a displacement far beyond the trained range
+  (:func:`gate_range`): the linear model is not valid there, and a feature found that far
+  from its nominal is as often the wrong edge (a sheet's end, another seam at the view's
+  border) as the right one.
 
 A failed point has no measurement (``Features.ok`` False, its values NaN); the joint estimate
 fills it from its neighbours with its predicted sigma, and the report names it with its
@@ -84,6 +88,20 @@ def gate_offsets(cell: Cell, robot_offset: np.ndarray) -> dict[int, str]:
                     f"(gate {np.degrees(gate_r[i]):.1f} deg)")
         out[int(i)] = point_failure(cell, int(i), what)
     return out
+
+
+def gate_range(cell: Cell, range_ratio: np.ndarray | None) -> dict[int, str]:
+    """Points whose excursion ``range_ratio`` (N,; elemental steps,
+    :func:`pathcorr.correction.pointwise.range_ratio`) is beyond
+    :data:`~pathcorr.correction.pointwise.EXTRAPOLATION_LIMIT`, with reasons."""
+    from pathcorr.correction.pointwise import EXTRAPOLATION_LIMIT
+
+    if range_ratio is None:
+        return {}
+    ratio = np.nan_to_num(np.asarray(range_ratio, dtype=float), nan=0.0)
+    return {int(i): point_failure(cell, int(i), f"far beyond the trained range: {ratio[i]:.1f} elemental "
+                                  f"steps (limit {EXTRAPOLATION_LIMIT:.0f}); train with larger steps")
+            for i in np.flatnonzero(ratio > EXTRAPOLATION_LIMIT)}
 
 
 def mark_failed(features, reasons: Mapping[int, str]):

@@ -15,7 +15,7 @@ import numpy as np
 from estimation import Estimate, EstimationProblem, EstimationSettings, PriorGraph, estimate, prepare_prior
 from estimation.consistency import Consistency, check, inflated
 from pathcorr.cell.model import Cell
-from pathcorr.correction.isolation import gate_offsets, mark_failed
+from pathcorr.correction.isolation import gate_offsets, gate_range, mark_failed
 from pathcorr.correction.pointwise import (
     BEYOND_TRAINING,
     CorrectionModel,
@@ -278,7 +278,8 @@ def process_run(
     if features is None:
         features = extract_features(cell, profiles)
     corrections = correct_features(cell, model, features, T_wobj_tcp_reported)
-    reasons = {**gate_offsets(cell, corrections.robot_offset), **(failed or {})}
+    reasons = {**gate_range(cell, corrections.range_ratio), **gate_offsets(cell, corrections.robot_offset),
+               **(failed or {})}
     if reasons:
         features = mark_failed(features, reasons)
         corrections = correct_features(cell, model, features, T_wobj_tcp_reported)

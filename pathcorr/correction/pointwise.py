@@ -153,6 +153,11 @@ BEYOND_TRAINING: float = 1.0
 one step): beyond it a point is flagged ``beyond-training``, its linear model extrapolated
 (docs/estimation.md, "Beyond the trained range")."""
 
+EXTRAPOLATION_LIMIT: float = 3.0
+"""Largest excursion, in training steps, whose measurement the estimate still uses: beyond it
+the point fails (:func:`pathcorr.correction.isolation.gate_range`) and is filled from its
+neighbours (docs/estimation.md, "Beyond the trained range")."""
+
 
 def range_ratio(model: CorrectionModel, eq7: np.ndarray) -> np.ndarray:
     """Excursion (N,) of each point from its training, in elemental steps.
