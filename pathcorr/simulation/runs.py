@@ -219,12 +219,12 @@ def plan_measurement(cell: Cell, mode: str = "flyby",
         try:
             mover.q = q[i]
             ahead = mover.joints_for(path.pose_near(i, _DS), c.branch(), f"point {points[i].name!r}")
-            mover.q = q[i]
-            behind = mover.joints_for(path.pose_near(i, -_DS), c.branch(), f"point {points[i].name!r}")
         except KinematicsError as exc:  # at the edge of the reach: this point only
             q[i], unreachable[i] = np.nan, f"unreachable: {exc}"
             continue
-        dq[i] = (ahead - behind) / (2 * _DS)
+        # forward: the profile is taken after the trigger, on the way out of the point (a
+        # central difference would mix the way in from another feature into it)
+        dq[i] = (ahead - q[i]) / _DS
     unreachable = tuple(unreachable)
     reported = np.stack([p.T_wobj_tcp.copy() if why else mover.reported(qi)
                          for p, qi, why in zip(points, q, unreachable, strict=True)])
