@@ -179,3 +179,78 @@ def test_upright_cell_joint_estimate_is_honest_with_one_configuration():
     mc = monte_carlo(load_cell(UPRIGHT), runs=2, seed=1, with_bound=False)
     ratio = mc.rms(mc.joint) / mc.rms_of_variance(mc.predicted)
     assert 0.6 < ratio < 1.5
+
+
+# ---------------------------------------------------------------- over the robot interface
+
+
+def _wire_session(cell):
+    from test_interface_session import Wire
+
+    from pathcorr.correction.station import Station
+    from pathcorr.interface.hub import Hub
+    from pathcorr.interface.session import Session
+
+    hub = Hub(Station(cell, SimulatedSensor(cell, 5)))
+    return hub, Wire(Session(hub, "meas"))
+
+
+def test_configuration_reported_over_the_wire_flags_a_flip_and_old_clients_still_work():
+    """Training reports each point's configuration (TRAIN_BEGIN.config), the run reports
+    point 2 with its wrist flipped (MEASURE_POINT.config): that point alone is flagged
+    config-changed; a point reported without config (an older client) is not compared."""
+    from pathcorr.correction.training import training_offsets
+    from pathcorr.geometry import apply_correction, correction_to_mm_deg, pose_to_kuka, rotate_correction
+    from pathcorr.interface import messages as m
+
+    cell = load_cell()
+    hub, wire = _wire_session(cell)
+    plan = plan_measurement(cell)
+    wire.ok(m.Hello("meas"))
+    wire.ok(m.Select(cell.name, "measure"))
+    for no, p in enumerate(cell.measurement.points, 1):
+        wire.ok(m.TrainBegin(no, "", plan.configurations[no - 1].wire))
+        for offset in training_offsets(p.dofs, dict(zip(p.dofs, p.steps, strict=True))):
+            dx = rotate_correction(p.R_wobj_train, offset)
+            wire.ok(m.MeasureAt(tuple(correction_to_mm_deg(dx)),
+                                tuple(pose_to_kuka(apply_correction(p.T_wobj_tcp, dx))), no))
+        wire.ok(m.TrainEnd())
+    assert hub.station.trained_configurations[2] == plan.configurations[2]
+    wire.ok(m.RunBegin("WO-CONF"))
+    c = plan.configurations[2]
+    flipped = Configuration(c.shoulder, c.elbow, -c.wrist, c.turns).wire
+    for i, T in enumerate(plan.reported):
+        config = flipped if i == 2 else ("" if i == 3 else plan.configurations[i].wire)
+        wire.ok(m.MeasurePoint(i + 1, "", tuple(pose_to_kuka(T)), 100 + i, config))
+    wire.ok(m.RunEnd())
+    result = hub.station.last_run()
+    reasons = result.corrections.features.reason
+    assert CONFIG_CHANGED in reasons[2] and not result.corrections.features.ok[2]
+    assert all(CONFIG_CHANGED not in r for k, r in enumerate(reasons) if k != 2)
+
+
+def test_a_configuration_that_is_not_of_the_wire_form_is_bad_field_naming_the_words():
+    from pathcorr.interface import messages as m
+    from pathcorr.interface.errors import ErrorCode
+
+    cell = load_cell()
+    _, wire = _wire_session(cell)
+    wire.ok(m.Hello("meas"))
+    wire.ok(m.Select(cell.name, "measure"))
+    reply = wire.send(m.TrainBegin(1, "", "front/sideways/noflip"))
+    assert reply.code == ErrorCode.BAD_FIELD and "TRAIN_BEGIN.config" in reply.text, reply.text
+    assert "front|back/up|down/noflip|flip" in reply.text
+
+
+@pytest.mark.parametrize("config", [Configuration(1, 1, 1), Configuration(-1, -1, -1, (0, 0, 0, -1, 0, 1))])
+def test_wire_form_round_trips_and_an_unreported_config_is_the_old_layout(config):
+    from pathcorr.interface import codec
+    from pathcorr.interface import messages as m
+
+    assert Configuration.from_wire(config.wire) == config
+    pose = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
+    msg = m.MeasurePoint(1, "S01", pose, 7, config.wire)
+    assert codec.decode(codec.encode(msg, 3)).message == msg
+    old = codec.encode(m.MeasurePoint(1, "S01", pose, 7), 3)
+    assert len(codec.encode(msg, 3)) == len(old) + 1 + len(config.wire)  # old layout + one name field
+    assert codec.decode(old).message.config == ""

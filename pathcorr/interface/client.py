@@ -208,8 +208,8 @@ class Client:
     def abort(self) -> m.Ack:
         return self.request(m.Abort())
 
-    def train_begin(self, point_no: int = 0, point: str = "") -> m.Ack:
-        return self.request(m.TrainBegin(point_no, point))
+    def train_begin(self, point_no: int = 0, point: str = "", config: str = "") -> m.Ack:
+        return self.request(m.TrainBegin(point_no, point, config))
 
     def measure_at(self, offset_mm_deg: Sequence[float], pose_mm_deg: Sequence[float],
                    trigger: int) -> m.Ack:
@@ -223,8 +223,8 @@ class Client:
         return self.request(m.RunBegin(workobject))
 
     def measure_point(self, pose_mm_deg: Sequence[float], trigger: int, point_no: int = 0,
-                      point: str = "") -> m.Ack:
-        return self.request(m.MeasurePoint(point_no, point, tuple(map(float, pose_mm_deg)), trigger))
+                      point: str = "", config: str = "") -> m.Ack:
+        return self.request(m.MeasurePoint(point_no, point, tuple(map(float, pose_mm_deg)), trigger, config))
 
     def run_end(self) -> m.Ack:
         return self.request(m.RunEnd())

@@ -187,9 +187,26 @@ NAME = Text(32)
 TEXT = Text(80)
 
 
-def wire(kind: UInt | Enum | Floats | Text | Rows) -> Any:
-    """Declare a dataclass field's wire type: ``x: int = wire(U16)`` (no default value)."""
-    return dataclasses.field(metadata={"wire": kind})
+_REQUIRED = object()
+
+
+def wire(kind: UInt | Enum | Floats | Text | Rows, absent: Any = _REQUIRED) -> Any:
+    """Declare a dataclass field's wire type: ``x: int = wire(U16)`` (no default value).
+
+    ``absent`` makes a *trailing optional* field (added after version 1 of a message): a
+    payload that ends before it decodes with ``absent`` (an older peer did not send it), and
+    the encoder leaves it out while it and every field after it equal their ``absent``
+    values, so such a message is byte for byte what an older peer sends.
+    """
+    if absent is _REQUIRED:
+        return dataclasses.field(metadata={"wire": kind})
+    return dataclasses.field(default=absent, metadata={"wire": kind, "absent": absent})
+
+
+@functools.cache
+def _absent(cls: type) -> tuple[Any, ...]:
+    """Per field of ``cls`` in wire order its ``absent`` value, or the required marker."""
+    return tuple(f.metadata.get("absent", _REQUIRED) for f in dataclasses.fields(cls))
 
 
 @functools.cache
@@ -199,15 +216,25 @@ def layout(cls: type) -> tuple[tuple[str, Any], ...]:
 
 
 def pack_into(obj: Any, out: bytearray, where: str) -> None:
-    """Append the fields of ``obj`` to ``out`` in wire order."""
-    for name, kind in layout(type(obj)):
+    """Append the fields of ``obj`` to ``out`` in wire order (trailing absent ones left out)."""
+    fields, absent = layout(type(obj)), _absent(type(obj))
+    end = len(fields)
+    while end and absent[end - 1] is not _REQUIRED and getattr(obj, fields[end - 1][0]) == absent[end - 1]:
+        end -= 1
+    for name, kind in fields[:end]:
         kind.pack(getattr(obj, name), out, f"{where}.{name}")
 
 
 def unpack_from(cls: type, buf: bytes, pos: int, where: str) -> tuple[Any, int]:
-    """Read one ``cls`` starting at ``pos``; returns it and the position after it."""
+    """Read one ``cls`` starting at ``pos``; returns it and the position after it.
+
+    Trailing optional fields (:func:`wire` ``absent``) missing at the end of ``buf`` take
+    their ``absent`` values (only for the last object of a payload: rows carry none)."""
     values = {}
-    for name, kind in layout(cls):
+    for (name, kind), absent in zip(layout(cls), _absent(cls), strict=True):
+        if pos == len(buf) and absent is not _REQUIRED:
+            values[name] = absent
+            continue
         values[name], pos = kind.unpack(buf, pos, f"{where}.{name}")
     return cls(**values), pos
 

@@ -42,6 +42,7 @@ from pathcorr.geometry import correction_from_mm_deg, correction_to_mm_deg, pose
 from pathcorr.interface import messages as m
 from pathcorr.interface.codec import MAX_PAYLOAD
 from pathcorr.interface.errors import ErrorCode
+from pathcorr.kinematics.configuration import Configuration
 
 log = logging.getLogger(__name__)
 
@@ -222,10 +223,11 @@ class Hub:
                                          "computed; ask again")
 
     # ------------------------------------------------------------ training
-    def train_begin(self, session: Owner, point: int) -> None:
-        """TRAIN_BEGIN of correction point ``point`` (0-based) by ``session``."""
+    def train_begin(self, session: Owner, point: int, configuration: Configuration | None = None) -> None:
+        """TRAIN_BEGIN of correction point ``point`` (0-based) by ``session``, trained in the
+        robot ``configuration`` (None: not reported)."""
         self._not_busy("TRAIN_BEGIN")
-        self.station.train_begin(point)
+        self.station.train_begin(point, configuration)
         if self.training is not None:
             self._take_over(self.training.owner, session, "training")
         self.training = _OpenTraining(point, session)
@@ -296,11 +298,12 @@ class Hub:
         return self.run
 
     def measure_point(self, session: Owner, point: int, pose_mm_deg: tuple[float, ...],
-                      trigger: int) -> None:
+                      trigger: int, configuration: Configuration | None = None) -> None:
         """MEASURE_POINT: the pose reported at trigger ``trigger`` at ``point`` (0-based), as
-        the wire gives it (``X, Y, Z, A, B, C`` in mm, deg, work-object frame)."""
+        the wire gives it (``X, Y, Z, A, B, C`` in mm, deg, work-object frame), passed in the
+        robot ``configuration`` (None: not reported)."""
         run = self._own_run(session, "MEASURE_POINT")
-        self.station.measure_point(point, pose_from_kuka(np.array(pose_mm_deg)), trigger)
+        self.station.measure_point(point, pose_from_kuka(np.array(pose_mm_deg)), trigger, configuration)
         run.measured.add(point)
 
     def run_end(self, session: Owner) -> None:

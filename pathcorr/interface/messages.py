@@ -168,6 +168,8 @@ class TrainBegin:
     TYPE: ClassVar[MsgType] = MsgType.TRAIN_BEGIN
     point_no: int = wire(U16)
     point: str = wire(NAME)
+    config: str = wire(NAME, absent="")
+    """The robot configuration the point is trained in (``Configuration.wire``); "" = not reported."""
 
 
 @dataclass(frozen=True)
@@ -226,6 +228,8 @@ class MeasurePoint:
     pose_mm_deg: tuple[float, ...] = wire(VEC6)
     """TCP pose the robot had at the trigger, work-object frame."""
     trigger: int = wire(U32)
+    config: str = wire(NAME, absent="")
+    """The robot configuration it passed the point in (``Configuration.wire``); "" = not reported."""
 
 
 @dataclass(frozen=True)

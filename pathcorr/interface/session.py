@@ -18,6 +18,7 @@ from pathcorr.interface import messages as m
 from pathcorr.interface.codec import Frame, FrameDecoder, encode, error_reply
 from pathcorr.interface.errors import DecodeError, ErrorCode
 from pathcorr.interface.hub import MEASURE_PROGRAM, SERVER_NAME, Hub, refusal, refuse, resolve_point
+from pathcorr.kinematics.configuration import WIRE_FORM, Configuration
 
 log = logging.getLogger(__name__)
 
@@ -127,7 +128,8 @@ class Session:
         return resolve_point(point_no, name, self.hub.point_names, what)
 
     def _train_begin(self, msg: m.TrainBegin) -> m.Ack:
-        self.hub.train_begin(self, self._measure_index(msg.point_no, msg.point, "TRAIN_BEGIN"))
+        index = self._measure_index(msg.point_no, msg.point, "TRAIN_BEGIN")
+        self.hub.train_begin(self, index, _configuration(msg.config, "TRAIN_BEGIN"))
         return m.Ack(msg.TYPE)
 
     def _measure_at(self, msg: m.MeasureAt) -> m.Ack:
@@ -148,7 +150,8 @@ class Session:
 
     def _measure_point(self, msg: m.MeasurePoint) -> m.Ack:
         index = self._measure_index(msg.point_no, msg.point, "MEASURE_POINT")
-        self.hub.measure_point(self, index, msg.pose_mm_deg, msg.trigger)
+        self.hub.measure_point(self, index, msg.pose_mm_deg, msg.trigger,
+                               _configuration(msg.config, "MEASURE_POINT"))
         return m.Ack(msg.TYPE)
 
     def _run_end(self, msg: m.RunEnd) -> m.Ack:
@@ -172,3 +175,13 @@ _HANDLERS: dict[m.MsgType, Callable[[Session, m.Message], m.Message]] = {
     m.MsgType.RUN_END: Session._run_end,
     m.MsgType.CORRECTIONS_REQUEST: Session._corrections,
 }
+
+
+def _configuration(text: str, what: str) -> Configuration | None:
+    """The configuration a request's ``config`` field reports (None for ""); BAD_FIELD names it."""
+    if not text:
+        return None
+    try:
+        return Configuration.from_wire(text)
+    except PathcorrError:
+        raise refuse(ErrorCode.BAD_FIELD, f"{what}.config: {WIRE_FORM}, not {text!r}") from None

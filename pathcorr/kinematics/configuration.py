@@ -45,6 +45,8 @@ SHOULDER = {1: "front", -1: "back"}
 ELBOW = {1: "up", -1: "down"}
 WRIST = {1: "noflip", -1: "flip"}
 """Names of the branch flags (cell files, reports)."""
+WIRE_FORM = "front|back/up|down/noflip|flip[ t1,...,tn]"
+"""The robot interface's form of a configuration (:attr:`Configuration.wire`), short for error replies."""
 
 _TWO_PI = 2.0 * np.pi
 _LIMIT_TOL = 1e-12  # rad, round-off allowed at a joint limit
@@ -102,6 +104,27 @@ class Configuration:
         if self.flags != other.flags:
             return False
         return self.turns is None or other.turns is None or self.turns == other.turns
+
+    @property
+    def wire(self) -> str:
+        """The robot interface's form: ``front/up/noflip`` or ``front/up/noflip 0,0,0,0,0,1``."""
+        text = f"{SHOULDER[self.shoulder]}/{ELBOW[self.elbow]}/{WRIST[self.wrist]}"
+        return text if self.turns is None else f"{text} {','.join(str(t) for t in self.turns)}"
+
+    @classmethod
+    def from_wire(cls, text: str) -> Configuration:
+        """The configuration of its :attr:`wire` form; :class:`KinematicsError` names the valid words."""
+        head, _, turns = text.strip().partition(" ")
+        words = head.split("/")
+        names = (SHOULDER, ELBOW, WRIST)
+        if len(words) != 3 or any(w not in n.values() for w, n in zip(words, names, strict=False)):
+            raise KinematicsError(f"configuration {text!r}: expected {WIRE_FORM}")
+        try:
+            turn_values = tuple(int(t) for t in turns.split(",")) if turns.strip() else None
+        except ValueError:
+            raise KinematicsError(f"configuration {text!r}: expected {WIRE_FORM} (turns: integers)") from None
+        flag = [next(k for k, v in n.items() if v == w) for w, n in zip(words, names, strict=True)]
+        return cls(*flag, turn_values)
 
     # ------------------------------------------------------------- vendor codes
     def kuka_status(self) -> int:

@@ -122,8 +122,10 @@ def measurement_robot(client: Client, cell: Cell, workobject: str, wait: float =
     client.hello(robot)
     client.select(cell.name, "measure")
     trigger, trained = 0, []
+    plan = plan_measurement(cell)  # the controller reports the configuration it moves in
+    config = [c.wire if c is not None else "" for c in plan.configurations]
     for no, p in enumerate(cell.measurement.points, 1):
-        client.train_begin(no, p.name)
+        client.train_begin(no, p.name, config[no - 1])
         for offset in training_offsets(p.dofs, dict(zip(p.dofs, p.steps, strict=True))):
             dx_wobj = rotate_correction(p.R_wobj_train, offset)
             trigger += 1
@@ -132,11 +134,10 @@ def measurement_robot(client: Client, cell: Cell, workobject: str, wait: float =
         r = client.train_end()
         trained.append(TrainedPoint(p.name, r.status.name, ",".join(m.dofs_of_mask(r.trained_dofs)),
                                     ",".join(m.dofs_of_mask(r.ill_posed_dofs)), r.rank, r.rcond, r.samples))
-    plan = plan_measurement(cell)
     client.run_begin(workobject)
     for no, (p, T_wobj_tcp) in enumerate(zip(cell.measurement.points, plan.reported, strict=True), 1):
         trigger += 1
-        client.measure_point(pose_to_kuka(T_wobj_tcp), trigger, no, p.name)
+        client.measure_point(pose_to_kuka(T_wobj_tcp), trigger, no, p.name, config[no - 1])
     client.run_end()
     status = wait_for_run(client, workobject, wait)
     return RobotReport(robot, "measure", workobject, status.run_id, status.run_state.name, tuple(trained), (),
