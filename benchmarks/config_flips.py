@@ -13,7 +13,9 @@ world (seeded) each time:
 
 Prints the points trained in another branch, the flagged points per run, the RMS errors of
 eq. 8 (points with a feature) and the joint estimate against the simulator's truth, the
-joint estimate's predicted RMS and observed / predicted, and the ratios to the baseline.
+joint estimate's predicted RMS and observed / predicted, the ratios to the baseline, and how
+often the run-level consistency check flags a model mismatch (with its mean residual scale):
+in the baseline that is the check's detection rate of a flip nobody flagged.
 Run: ``python -m benchmarks.config_flips [--runs N] [--cell FILE]``.
 """
 
@@ -65,7 +67,7 @@ def run_mode(cell: Cell, mode: str, runs: int, seed: int) -> dict[str, float]:
             station.measure_at(offset)
         station.train_end()
     other = sum(t.flags != c.flags for t, c in zip(trained, sensor.plan.configurations, strict=True))
-    e8, joint, pred, flagged = [], [], [], []
+    e8, joint, pred, flagged, mismatch, scale = [], [], [], [], [], []
     for r in range(runs):
         if r:
             sensor.truth = draw_truth(cell, sensor.rng, robots=sensor.truth.robots)
@@ -81,9 +83,12 @@ def run_mode(cell: Cell, mode: str, runs: int, seed: int) -> dict[str, float]:
                                     axis=1))
         pred.append(trained_variance(cell, result.estimate.cov))
         flagged.append(sum(reason == CONFIG_CHANGED for reason in c.features.reason))
+        mismatch.append(bool(result.consistency.flagged))
+        scale.append(result.consistency.scale)
     j, p = rms(np.concatenate(joint)), float(np.sqrt(np.mean(np.concatenate(pred))))
     return {"other": other, "flagged": float(np.mean(flagged)), "eq8": rms(np.concatenate(e8)),
-            "joint": j, "predicted": p, "ratio": j / p}
+            "joint": j, "predicted": p, "ratio": j / p, "mismatch": float(np.mean(mismatch)),
+            "scale": float(np.mean(scale))}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -97,10 +102,12 @@ def main(argv: list[str] | None = None) -> None:
     results = {m: run_mode(cell, m, args.runs, args.seed) for m in names}
     base = results["baseline"]
     rows = [[names[m], int(r["other"]), r["flagged"], r["eq8"] * 1e3, r["joint"] * 1e3, r["predicted"] * 1e3,
-             r["ratio"], r["joint"] / base["joint"]] for m, r in results.items()]
+             r["ratio"], r["joint"] / base["joint"], 100 * r["mismatch"], r["scale"]]
+            for m, r in results.items()]
     print(f"{cell.name}: {len(cell.measurement.points)} points, {args.runs} runs, seed {args.seed}")
     print(table(["training", "other branch", "flagged/run", "eq. 8 RMS [mm]", "joint RMS [mm]",
-                 "predicted [mm]", "observed/predicted", "joint / baseline"], rows))
+                 "predicted [mm]", "observed/predicted", "joint / baseline", "runs flagged mismatch [%]",
+                 "residual scale"], rows))
 
 
 if __name__ == "__main__":
