@@ -1,32 +1,62 @@
 """Plain-text reports for people: tables with units in their headers.
 
-Pure functions from values to strings; the CLI prints them.
+Pure functions from values to strings; the CLI prints them. Tables go through ``tabulate``
+(alignment, Markdown and CSV for free): :func:`table` writes the format set by
+:func:`table_format` (``text`` by default; ``pathcorr run --format``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import csv
+import io
+from collections.abc import Iterator, Sequence
+from contextvars import ContextVar
 
 import numpy as np
+from tabulate import tabulate
 
 from pathcorr.cell.model import Cell, UrdfKinematics
+from pathcorr.errors import PathcorrError, unknown_choice
 from pathcorr.geometry import pose_to_kuka
 
+TABLE_FORMATS = ("text", "markdown", "csv")
+"""What :func:`table` writes: fixed-width text, GitHub Markdown, CSV."""
+_FORMAT: ContextVar[str] = ContextVar("table_format", default="text")
 
-def table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
-    """A fixed-width text table; floats are printed with 3 decimals."""
 
-    def fmt(v: object) -> str:
-        if isinstance(v, (float, np.floating)):
-            return "nan" if not np.isfinite(v) else f"{v:.3f}"
-        return str(v)
+@contextlib.contextmanager
+def table_format(fmt: str) -> Iterator[None]:
+    """Within the block every :func:`table` is written as ``fmt`` (one of :data:`TABLE_FORMATS`)."""
+    if fmt not in TABLE_FORMATS:
+        raise PathcorrError(unknown_choice("table format", fmt, TABLE_FORMATS))
+    token = _FORMAT.set(fmt)
+    try:
+        yield
+    finally:
+        _FORMAT.reset(token)
 
-    cells = [[fmt(v) for v in r] for r in rows]
-    widths = [max([len(h)] + [len(r[i]) for r in cells]) for i, h in enumerate(headers)]
-    line = "  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True))
-    out = [line, "  ".join("-" * w for w in widths)]
-    out += ["  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in cells]
-    return "\n".join(out)
+
+def _fmt(v: object) -> str:
+    if isinstance(v, (float, np.floating)):
+        return "nan" if not np.isfinite(v) else f"{v:.3f}"
+    return str(v)
+
+
+def table(headers: Sequence[str], rows: Sequence[Sequence[object]], fmt: str | None = None) -> str:
+    """A table in ``fmt`` (default: the current :func:`table_format`); floats with 3 decimals."""
+    fmt = _FORMAT.get() if fmt is None else fmt
+    cells = [[_fmt(v) for v in r] for r in rows]
+    if fmt == "csv":
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(headers)
+        w.writerows(cells)
+        return buf.getvalue().rstrip("\n")
+    if fmt not in TABLE_FORMATS:
+        raise PathcorrError(unknown_choice("table format", fmt, TABLE_FORMATS))
+    return tabulate(cells, headers=list(headers), tablefmt="github" if fmt == "markdown" else "simple",
+                    disable_numparse=True, stralign="right")
 
 
 def cell_summary(cell: Cell) -> str:

@@ -80,10 +80,11 @@ def _cell(v: object) -> str:
 
 
 def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
-    """A GitHub Markdown table; floats with 4 significant digits, NaN as empty."""
-    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
-    lines += ["| " + " | ".join(_cell(v) for v in r) + " |" for r in rows]
-    return "\n".join(lines)
+    """A GitHub Markdown table (``tabulate``); floats with 4 significant digits, NaN as empty."""
+    from tabulate import tabulate
+
+    return tabulate([[_cell(v) for v in r] for r in rows], headers=list(headers), tablefmt="github",
+                    disable_numparse=True)
 
 
 def write_outputs(result: StudyResult, out: Path) -> list[Path]:
