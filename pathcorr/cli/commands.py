@@ -48,15 +48,24 @@ def run(args: argparse.Namespace) -> int:
     from pathcorr.cell.loader import load_cell
     from pathcorr.places import check_file
     from pathcorr.simulation.job import run_job
-    from pathcorr.simulation.job_report import outcomes, run_json, run_text
+    from pathcorr.simulation.job_report import outcomes, run_json
     from planner.outcome import STOP_EXIT
 
     cell = load_cell(args.cell)
     if args.json:
         check_file(args.json, "--json")
+    if args.report:
+        from pathcorr.places import check_folder
+
+        check_folder(args.report, "--report")
     archive = _archive_path(args, cell)
     result = run_job(cell, seed=args.seed, mode=args.motion)
-    print(run_text(result))
+    _print_run(result, args.format)
+    if args.report:
+        from pathcorr.report.files import write_run_page
+        from pathcorr.report.sources import view_of_job
+
+        print(f"\nwrote {write_run_page(view_of_job(result), args.report, 'run')}")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(run_json(result), fh, indent=1)
@@ -73,6 +82,16 @@ def run(args: argparse.Namespace) -> int:
               f"rows out of tolerance (exit {STOP_EXIT})", file=sys.stderr)
         return STOP_EXIT
     return 0
+
+
+def _print_run(result, fmt: str) -> None:
+    """The job's report: ``text`` or ``markdown`` the whole report with its tables in that format;
+    ``csv`` the per-point table alone (one header line, for a spreadsheet)."""
+    from pathcorr.simulation.job_report import point_table, run_text
+    from pathcorr.texttables import table_format
+
+    with table_format(fmt):
+        print(point_table(result) if fmt == "csv" else run_text(result))
 
 
 DEFAULT_ARCHIVE_DIR = "pathcorr-archive"
@@ -165,6 +184,61 @@ def _archived_outcomes(archive, run) -> list[str]:
         return ["", f"what each robot got: not judged ({exc})"]
     return ["", "what each robot got:",
             *(line for o in run_outcomes(cell, tables) for line in outcome_lines(o))]
+
+
+def report(args: argparse.Namespace) -> int:
+    from pathcorr.archive import COMPLETE, list_runs, open_archive
+    from pathcorr.errors import ArchiveError
+    from pathcorr.places import check_folder
+    from pathcorr.report.files import write_run_page, write_trend
+    from pathcorr.report.sources import view_of_archived
+
+    check_folder(args.out, "--out")
+    archive = open_archive(args.archive)
+    runs = list(args.runs)
+    if not runs and not args.trend:
+        done = [i.run_id for i in list_runs(archive) if i.status == COMPLETE]
+        if not done:
+            raise ArchiveError(f"{args.archive}: no complete run to report")
+        runs = done[-1:]
+    for run_id in runs:
+        print(f"wrote {write_run_page(view_of_archived(archive, run_id), args.out, run_id)}")
+    if args.trend:
+        html, table, out = write_trend(archive, args.out, runs or None, args.baseline)
+        print(f"wrote {html} and {table}: {out} series out of control")
+    return 0
+
+
+def export(args: argparse.Namespace) -> int:
+    from pathcorr.archive import open_archive, read_cell, read_run
+    from pathcorr.archive.results import PIPELINE, read_tables
+    from pathcorr.errors import ArchiveError, unknown_choice
+    from pathcorr.report.exports import export_text, header_of
+
+    archive = open_archive(args.archive)
+    run = read_run(archive, args.run, profiles=False)
+    if PIPELINE not in run.results:
+        raise ArchiveError(f"run {args.run!r}: no production result {PIPELINE!r} to export")
+    tables = [t for t in read_tables(run.results[PIPELINE]).values() if t.robot == args.robot]
+    if args.program:
+        tables = [t for t in tables if t.program == args.program]
+    if not tables:
+        robots = sorted({t.robot for t in read_tables(run.results[PIPELINE]).values()})
+        why = (unknown_choice("robot", args.robot, robots) if args.robot not in robots
+               else f"robot {args.robot!r} has no program {args.program!r}")
+        raise ArchiveError(f"run {args.run!r}: {why}")
+    cell = read_cell(archive, run.cell_id).name if run.cell_id else "-"
+    texts = [export_text(t, args.format, header_of(t, run.run_id, cell)) for t in tables]
+    if args.out:
+        from pathcorr.places import check_file
+
+        check_file(args.out, "--out")
+        with open(args.out, "w", encoding="utf-8") as fh:
+            fh.write("\n".join(texts))
+        print(f"wrote {args.out} ({', '.join(t.program for t in tables)})")
+    else:
+        print("\n".join(texts), end="")
+    return 0
 
 
 RUNS_FAILED = 3

@@ -75,6 +75,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--motion", choices=("flyby", "stop"), default="flyby",
                      help="measurement motion: fly-by (approximate positioning) or stop-and-go")
     run.add_argument("--json", default=None, metavar="FILE", help="also write the run as JSON")
+    run.add_argument("--report", default=None, metavar="DIR",
+                     help="also write the run's page DIR/run.html (self-contained HTML, docs/report.md)")
+    run.add_argument("--format", choices=("text", "markdown", "csv"), default="text",
+                     help="the report's tables as text (default) or Markdown; csv: the per-point table only")
     _archive_options(run, "archive the cell, the training and the run")
     run.set_defaults(func=commands.run)
     runs = sub.add_parser("runs", help="list or show the runs of an archive").add_subparsers(
@@ -87,6 +91,27 @@ def build_parser() -> argparse.ArgumentParser:
     runs_show.add_argument("archive", metavar="ARCHIVE", help="archive directory or store URL")
     runs_show.add_argument("run", metavar="RUN", help="run id (see 'runs list')")
     runs_show.set_defaults(func=commands.runs_show)
+    rep = sub.add_parser("report",
+                         help="HTML pages of archived runs and the trend over them (docs/report.md)")
+    rep.add_argument("archive", metavar="ARCHIVE", help="archive directory or store URL")
+    rep.add_argument("runs", nargs="*", metavar="RUN",
+                     help="run ids (default: the latest complete run; with --trend: every complete run)")
+    rep.add_argument("--out", required=True, metavar="DIR", help="folder of the pages (created if missing)")
+    rep.add_argument("--trend", action="store_true",
+                     help="also the control charts over the runs: DIR/trend.html and DIR/trend.csv")
+    rep.add_argument("--baseline", type=_integer(5), default=None, metavar="N",
+                     help="runs of the trend's baseline (default: the first 30, or all if fewer)")
+    rep.set_defaults(func=commands.report)
+    exp = sub.add_parser("export", help="an archived run's corrections for one robot in its own format "
+                                        "(docs/exports.md)")
+    exp.add_argument("archive", metavar="ARCHIVE", help="archive directory or store URL")
+    exp.add_argument("run", metavar="RUN", help="run id (see 'runs list')")
+    exp.add_argument("--robot", required=True, metavar="NAME", help="application robot of the cell")
+    exp.add_argument("--program", default=None, metavar="NAME", help="only this program of the robot")
+    exp.add_argument("--format", required=True, choices=("krl", "rapid", "fanuc", "csv"),
+                     help="KUKA KRL .dat, ABB RAPID .mod, FANUC position registers, CSV")
+    exp.add_argument("--out", default=None, metavar="FILE", help="write FILE instead of standard output")
+    exp.set_defaults(func=commands.export)
     rec = sub.add_parser(
         "recompute", help="recompute the corrections of archived runs with another training or settings",
         description="Recompute eq. 7/8, the joint estimate and the correction tables of archived runs from "

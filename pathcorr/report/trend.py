@@ -108,6 +108,8 @@ def control_chart(values: np.ndarray, names: Sequence[str], unit: Sequence[str],
     if x.ndim != 2 or x.shape[1] != len(names) or len(unit) != len(names):
         raise TrendError(f"values must be (runs, {len(names)}) for {len(names)} names, got {x.shape}")
     T, S = x.shape
+    if T < MIN_BASELINE:
+        raise TrendError(f"a trend needs at least {MIN_BASELINE} runs, got {T}")
     b = min(BASELINE, T) if baseline is None else baseline
     if not MIN_BASELINE <= b <= T:
         raise TrendError(f"the baseline must be {MIN_BASELINE}..{T} runs (the runs charted), got {b}")
