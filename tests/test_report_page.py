@@ -108,7 +108,7 @@ def test_the_page_marks_every_flagged_point_and_row_and_links_each_point(flagged
     assert "not reached" in attention or "IK did not converge" in attention
 
 
-def test_the_default_runs_page_has_no_flags_and_every_program_passes_or_says_why(default_job):
+def test_the_default_runs_page_marks_exactly_the_jobs_flagged_points_and_counts_passes(default_job):
     view = view_of_job(default_job)
     html = run_page(view)
     m = markers(html)

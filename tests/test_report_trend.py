@@ -8,6 +8,7 @@ estimate, is shifted: the pipeline must carry it into the archived deviations).
 
 from __future__ import annotations
 
+import csv
 from datetime import UTC, datetime, timedelta
 
 import numpy as np
@@ -24,6 +25,7 @@ from pathcorr.archive import (
 )
 from pathcorr.archive.results import PIPELINE, outcome_result
 from pathcorr.cell.loader import default_cell_path
+from pathcorr.report.files import write_trend
 from pathcorr.report.trend import TrendError, control_chart, limit_width
 from pathcorr.report.trend_data import read_trend
 from pathcorr.simulation.controller import measure, train_station
@@ -120,3 +122,8 @@ def test_a_3_sigma_drift_of_one_point_from_run_30_is_out_of_control_within_5_run
     assert not early.any(), [data.names[j] for j in np.flatnonzero(early)]
     first = chart.first_out()[s]
     assert DRIFT_FROM <= first < DRIFT_FROM + 5, first
+    html, table, out = write_trend(archive, tmp_path / "out")
+    assert out == int(chart.out.any(axis=0).sum()) >= 1
+    rows = {r["series"]: r for r in csv.DictReader(table.read_text(encoding="utf-8").splitlines())}
+    assert rows[name]["first_out_of_control"] == data.run_ids[first]
+    assert html.read_text(encoding="utf-8").count('class="ooc"') == int(chart.out.sum())

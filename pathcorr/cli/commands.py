@@ -187,57 +187,35 @@ def _archived_outcomes(archive, run) -> list[str]:
 
 
 def report(args: argparse.Namespace) -> int:
-    from pathcorr.archive import COMPLETE, list_runs, open_archive
-    from pathcorr.errors import ArchiveError
+    from pathcorr.archive import open_archive
     from pathcorr.places import check_folder
-    from pathcorr.report.files import write_run_page, write_trend
-    from pathcorr.report.sources import view_of_archived
+    from pathcorr.report.files import report_runs, write_trend
 
     check_folder(args.out, "--out")
     archive = open_archive(args.archive)
-    runs = list(args.runs)
-    if not runs and not args.trend:
-        done = [i.run_id for i in list_runs(archive) if i.status == COMPLETE]
-        if not done:
-            raise ArchiveError(f"{args.archive}: no complete run to report")
-        runs = done[-1:]
-    for run_id in runs:
-        print(f"wrote {write_run_page(view_of_archived(archive, run_id), args.out, run_id)}")
+    for path in report_runs(archive, args.runs, args.out, latest=not args.trend):
+        print(f"wrote {path}")
     if args.trend:
-        html, table, out = write_trend(archive, args.out, runs or None, args.baseline)
+        html, table, out = write_trend(archive, args.out, args.runs or None, args.baseline)
         print(f"wrote {html} and {table}: {out} series out of control")
     return 0
 
 
 def export(args: argparse.Namespace) -> int:
-    from pathcorr.archive import open_archive, read_cell, read_run
-    from pathcorr.archive.results import PIPELINE, read_tables
-    from pathcorr.errors import ArchiveError, unknown_choice
-    from pathcorr.report.exports import export_text, header_of
+    from pathcorr.archive import open_archive
+    from pathcorr.report.files import export_run
 
-    archive = open_archive(args.archive)
-    run = read_run(archive, args.run, profiles=False)
-    if PIPELINE not in run.results:
-        raise ArchiveError(f"run {args.run!r}: no production result {PIPELINE!r} to export")
-    tables = [t for t in read_tables(run.results[PIPELINE]).values() if t.robot == args.robot]
-    if args.program:
-        tables = [t for t in tables if t.program == args.program]
-    if not tables:
-        robots = sorted({t.robot for t in read_tables(run.results[PIPELINE]).values()})
-        why = (unknown_choice("robot", args.robot, robots) if args.robot not in robots
-               else f"robot {args.robot!r} has no program {args.program!r}")
-        raise ArchiveError(f"run {args.run!r}: {why}")
-    cell = read_cell(archive, run.cell_id).name if run.cell_id else "-"
-    texts = [export_text(t, args.format, header_of(t, run.run_id, cell)) for t in tables]
     if args.out:
         from pathcorr.places import check_file
 
         check_file(args.out, "--out")
+    texts = export_run(open_archive(args.archive), args.run, args.robot, args.program, args.format)
+    if args.out:
         with open(args.out, "w", encoding="utf-8") as fh:
-            fh.write("\n".join(texts))
-        print(f"wrote {args.out} ({', '.join(t.program for t in tables)})")
+            fh.write("\n".join(texts.values()))
+        print(f"wrote {args.out} ({', '.join(texts)})")
     else:
-        print("\n".join(texts), end="")
+        print("\n".join(texts.values()), end="")
     return 0
 
 
