@@ -17,7 +17,7 @@ import numpy as np
 
 from pathcorr.geometry import abb_quaternion_from_rotation as abb_q
 from pathcorr.geometry import correction_pose, correction_to_mm_deg, kuka_abc_from_rotation
-from pathcorr.report.exports import ExportError, ExportHeader, ParsedRow, status_code
+from pathcorr.report.export_rows import ExportError, ExportHeader, ParsedRow, status_code
 from planner.table import STATUSES, CorrectionTable
 
 DECIMALS = 6

@@ -27,7 +27,14 @@ import re
 import numpy as np
 
 from pathcorr.geometry import pose_from_kuka, pose_to_kuka
-from pathcorr.report.exports import ExportError, ExportHeader, ParsedRow, row_poses, status_code, status_of
+from pathcorr.report.export_rows import (
+    ExportError,
+    ExportHeader,
+    ParsedRow,
+    row_poses,
+    status_code,
+    status_of,
+)
 from planner.table import STATUSES, CorrectionTable
 
 DECIMALS = 3

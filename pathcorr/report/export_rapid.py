@@ -27,7 +27,7 @@ import re
 import numpy as np
 
 from pathcorr.geometry import pose_from_abb, pose_to_abb
-from pathcorr.report.exports import (
+from pathcorr.report.export_rows import (
     ExportError,
     ExportHeader,
     ParsedRow,

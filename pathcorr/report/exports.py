@@ -11,73 +11,27 @@ convention, from :mod:`pathcorr.geometry`) and the predicted 1-sigma (mm). docs/
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable
-from dataclasses import dataclass
 
-import numpy as np
+from pathcorr.errors import unknown_choice
+from pathcorr.report import export_csv, export_fanuc, export_krl, export_rapid
+from pathcorr.report.export_rows import (
+    ExportError,
+    ExportHeader,
+    ParsedRow,
+    header_of,
+    identifier,
+    row_poses,
+    status_code,
+    status_of,
+)
+from planner.table import CorrectionTable
 
-from pathcorr.errors import PathcorrError, unknown_choice
-from pathcorr.geometry import correction_pose
-from planner.table import STATUSES, CorrectionTable
-
-
-class ExportError(PathcorrError):
-    """An export that cannot be written or read back (unknown format, malformed text)."""
-
-
-@dataclass(frozen=True)
-class ExportHeader:
-    """Where a table comes from: the run, the cell, and the table's own identity."""
-
-    run_id: str
-    cell: str
-    program: str
-    robot: str
-    frame: str
-
-
-@dataclass(frozen=True)
-class ParsedRow:
-    """One row read back from an export: ``pose`` (4, 4) the correction frame (m)."""
-
-    name: str
-    status: str
-    pose: np.ndarray
-    sigma_mm: float
-
-
-def header_of(table: CorrectionTable, run_id: str, cell: str) -> ExportHeader:
-    """The :class:`ExportHeader` of ``table`` of run ``run_id`` of ``cell``."""
-    return ExportHeader(run_id, cell, table.program, table.robot, table.frame)
-
-
-def row_poses(table: CorrectionTable) -> np.ndarray:
-    """(n, 4, 4) each row's correction as a frame (:func:`pathcorr.geometry.correction_pose`)."""
-    return np.array([correction_pose(r.correction) for r in table.rows]).reshape(-1, 4, 4)
-
-
-def status_code(status: str) -> int:
-    """The numeric code of a row status (its index in :data:`planner.table.STATUSES`)."""
-    return STATUSES.index(status)
-
-
-def status_of(code: int, where: str) -> str:
-    """The status of a numeric code; :class:`ExportError` naming ``where`` if there is none."""
-    if not 0 <= code < len(STATUSES):
-        raise ExportError(f"{where}: status code {code} is not one of 0..{len(STATUSES) - 1}")
-    return STATUSES[code]
-
-
-def identifier(prefix: str, name: str, most: int = 24) -> str:
-    """A controller identifier: ``prefix`` + ``name`` with every other character as ``_``,
-    at most ``most`` characters (KRL: 24)."""
-    return (prefix + re.sub(r"[^A-Za-z0-9_]", "_", name))[:most]
+__all__ = ["FORMATS", "ExportError", "ExportHeader", "ParsedRow", "export_text", "header_of", "identifier",
+           "parse_export", "row_poses", "status_code", "status_of", "suffix"]
 
 
 def _formats() -> dict[str, tuple[Callable, Callable, str]]:
-    from pathcorr.report import export_csv, export_fanuc, export_krl, export_rapid
-
     return {"krl": (export_krl.write, export_krl.parse, ".dat"),
             "rapid": (export_rapid.write, export_rapid.parse, ".mod"),
             "fanuc": (export_fanuc.write, export_fanuc.parse, ".va"),
