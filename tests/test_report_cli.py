@@ -64,3 +64,16 @@ def test_run_format_csv_is_the_per_point_table_and_markdown_has_pipes(default_jo
     _print_run(default_job, "markdown")
     text = capsys.readouterr().out
     assert "| point " in text.replace("|   point", "| point") and "|---" in text
+
+
+@pytest.mark.slow
+def test_pathcorr_run_report_writes_the_page_and_csv_keeps_stdout_a_table(tmp_path, capsys, default_cell):
+    from test_report_page import markers
+
+    assert main(["run", "--no-archive", "--report", str(tmp_path / "out"), "--format", "csv"]) == 0
+    out = capsys.readouterr()
+    rows = list(csv.reader(io.StringIO(out.out)))
+    assert rows[0][0] == "point" and len(rows) == 1 + len(default_cell.measurement.points)
+    assert f"wrote {tmp_path / 'out' / 'run.html'}" in out.err
+    page = (tmp_path / "out" / "run.html").read_text(encoding="utf-8")
+    assert markers(page).counts["pt"] == len(default_cell.measurement.points)

@@ -61,21 +61,23 @@ def run(args: argparse.Namespace) -> int:
     archive = _archive_path(args, cell)
     result = run_job(cell, seed=args.seed, mode=args.motion)
     _print_run(result, args.format)
+    # with --format csv standard output is the table alone; what was written goes to stderr
+    out = sys.stderr if args.format == "csv" else sys.stdout
     if args.report:
         from pathcorr.report.files import write_run_page
         from pathcorr.report.sources import view_of_job
 
-        print(f"\nwrote {write_run_page(view_of_job(result), args.report, 'run')}")
+        print(f"\nwrote {write_run_page(view_of_job(result), args.report, 'run')}", file=out)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(run_json(result), fh, indent=1)
-        print(f"\nwrote {args.json}")
+        print(f"\nwrote {args.json}", file=out)
     untrained = [p.name for p, t in zip(result.cell.measurement.points, result.trainings, strict=True)
                  if t is None]
     if archive is not None and untrained:  # the archive keeps trainings of every point only
-        print(f"\nnot archived: points {', '.join(untrained)} are untrained")
+        print(f"\nnot archived: points {', '.join(untrained)} are untrained", file=out)
     elif archive is not None:
-        print(f"\n{_archive_job(result, archive)}")
+        print(f"\n{_archive_job(result, archive)}", file=out)
     stopped = [o.program for o in outcomes(result) if o.stop]
     if stopped:
         print(f"pathcorr: stop: {', '.join(stopped)}: a robot with on_reject = stop got rejected rows or "
