@@ -49,31 +49,52 @@ def run(args: argparse.Namespace) -> int:
     from pathcorr.cell.loader import load_cell
     from pathcorr.places import check_file
     from pathcorr.simulation.job import run_job
-    from pathcorr.simulation.job_report import outcomes, run_json, run_text
+    from pathcorr.simulation.job_report import outcomes, run_json
     from planner.outcome import STOP_EXIT
 
     cell = load_cell(args.cell)
     if args.json:
         check_file(args.json, "--json")
+    if args.report:
+        from pathcorr.places import check_folder
+
+        check_folder(args.report, "--report")
     archive = _archive_path(args, cell)
     result = run_job(cell, seed=args.seed, mode=args.motion)
-    print(run_text(result))
+    _print_run(result, args.format)
+    # with --format csv standard output is the table alone; what was written goes to stderr
+    out = sys.stderr if args.format == "csv" else sys.stdout
+    if args.report:
+        from pathcorr.report.files import write_run_page
+        from pathcorr.report.sources import view_of_job
+
+        print(f"\nwrote {write_run_page(view_of_job(result), args.report, 'run')}", file=out)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(run_json(result), fh, indent=1)
-        print(f"\nwrote {args.json}")
+        print(f"\nwrote {args.json}", file=out)
     untrained = [p.name for p, t in zip(result.cell.measurement.points, result.trainings, strict=True)
                  if t is None]
     if archive is not None and untrained:  # the archive keeps trainings of every point only
-        print(f"\nnot archived: points {', '.join(untrained)} are untrained")
+        print(f"\nnot archived: points {', '.join(untrained)} are untrained", file=out)
     elif archive is not None:
-        print(f"\n{_archive_job(result, archive)}")
+        print(f"\n{_archive_job(result, archive)}", file=out)
     stopped = [o.program for o in outcomes(result) if o.stop]
     if stopped:
         print(f"pathcorr: stop: {', '.join(stopped)}: a robot with on_reject = stop got rejected rows or "
               f"rows out of tolerance (exit {STOP_EXIT})", file=sys.stderr)
         return STOP_EXIT
     return 0
+
+
+def _print_run(result, fmt: str) -> None:
+    """The job's report: ``text`` or ``markdown`` the whole report with its tables in that format;
+    ``csv`` the per-point table alone (one header line, for a spreadsheet)."""
+    from pathcorr.simulation.job_report import point_table, run_text
+    from pathcorr.texttables import table_format
+
+    with table_format(fmt):
+        print(point_table(result) if fmt == "csv" else run_text(result))
 
 
 DEFAULT_ARCHIVE_DIR = "pathcorr-archive"
@@ -166,6 +187,39 @@ def _archived_outcomes(archive, run) -> list[str]:
         return ["", f"what each robot got: not judged ({exc})"]
     return ["", "what each robot got:",
             *(line for o in run_outcomes(cell, tables) for line in outcome_lines(o))]
+
+
+def report(args: argparse.Namespace) -> int:
+    from pathcorr.archive import open_archive
+    from pathcorr.places import check_folder
+    from pathcorr.report.files import report_runs, write_trend
+
+    check_folder(args.out, "--out")
+    archive = open_archive(args.archive)
+    for path in report_runs(archive, args.runs, args.out, latest=not args.trend):
+        print(f"wrote {path}")
+    if args.trend:
+        html, table, out = write_trend(archive, args.out, args.runs or None, args.baseline)
+        print(f"wrote {html} and {table}: {out} series out of control")
+    return 0
+
+
+def export(args: argparse.Namespace) -> int:
+    from pathcorr.archive import open_archive
+    from pathcorr.report.files import export_run
+
+    if args.out:
+        from pathcorr.places import check_file
+
+        check_file(args.out, "--out")
+    texts = export_run(open_archive(args.archive), args.run, args.robot, args.program, args.format)
+    if args.out:
+        with open(args.out, "w", encoding="utf-8") as fh:
+            fh.write("\n".join(texts.values()))
+        print(f"wrote {args.out} ({', '.join(texts)})")
+    else:
+        print("\n".join(texts.values()), end="")
+    return 0
 
 
 RUNS_FAILED = 3
