@@ -56,7 +56,7 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[object]], fmt: str | N
     if fmt not in TABLE_FORMATS:
         raise PathcorrError(unknown_choice("table format", fmt, TABLE_FORMATS))
     return tabulate(cells, headers=list(headers), tablefmt="github" if fmt == "markdown" else "simple",
-                    disable_numparse=True, stralign="right")
+                    disable_numparse=True, stralign="right", headersglobalalign="left")
 
 
 def cell_summary(cell: Cell) -> str:
