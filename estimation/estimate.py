@@ -107,6 +107,10 @@ RELINEARISE = 1.0
 """Linearisation error (whitened, max over points) beyond which the measurement rows are
 relinearised and refactorised instead of taking simplified Gauss-Newton steps."""
 
+WEIGHT_ROTATION = 1e-3
+"""Rotation (rad) between the iterate's pose correction and its linearisation point beyond
+which robust weights are not taken from its residuals: it is relinearised first."""
+
 
 def _simplified_step(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np.ndarray,
                      chain: Chain, solution: graph.GraphSolution, theta: np.ndarray,
@@ -182,7 +186,13 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
             * np.abs(residual - previous).max(initial=0.0))
         consistent = mismatch < tol or next_step < tol
         new_weights = weights
-        if robust:
+        # Weights only from residuals of a linearisation near the iterate: solved at the
+        # first linearisation (theta = 0), a placement rotation of 0.3-0.6 deg left whitened
+        # predictive norms of 18-65 at most points of a random cell while the linearisation
+        # error was below 1, and weights that only decrease never rose again (the predicted
+        # 1-sigma up to 2x too large). Such an iterate is relinearised first.
+        settled = not robust or np.linalg.norm(theta[3:] - pose.theta[3:]) < WEIGHT_ROTATION
+        if robust and settled and mismatch < RELINEARISE:
             new_weights = robust_weights(norm, settings.robust, settings.robust_k)
             # Weights only decrease: neighbours' predictive norms depend on each other's
             # weights, and a monotone sequence cannot oscillate between two states. Once the
@@ -195,18 +205,18 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
                 rejected[candidates[np.argmax(norm[candidates])]] = True
             new_weights = np.where(rejected, OUTLIER_WEIGHT, np.minimum(new_weights, weights))
         reweight = np.flatnonzero(np.abs(new_weights - weights) >= tol)
-        if reweight.size == 0 and consistent:
+        if reweight.size == 0 and consistent and settled:
             converged = True
             break
         if iteration == settings.max_iterations:
             break
         iteration += 1
-        if reweight.size == 0 and mismatch < RELINEARISE:
+        if reweight.size == 0 and mismatch < RELINEARISE and settled:
             theta, deviations = _simplified_step(meas, lin, problem.p_wobj, chain, solution,
                                                  theta, deviations, residual, weights)
             previous = residual
             continue
-        if mismatch >= RELINEARISE:
+        if mismatch >= RELINEARISE or not settled:
             pose, weights, changed = linearise_pose(theta, problem.p_wobj), new_weights, everyone
         else:
             weights = weights.copy()

@@ -101,3 +101,43 @@ def test_predictive_norm_with_weights_equals_its_definition():
         e = np.linalg.solve(A, residual[m, :k])
         V = np.eye(k) + (np.linalg.inv(A) - np.eye(k)) / w
         np.testing.assert_allclose(got[m], np.sqrt(e @ np.linalg.solve(V, e)), rtol=1e-6)
+
+
+
+@pytest.fixture(scope="module")
+def turned_runs():
+    """Runs of a random cell whose work object turns up to 0.6 deg (its placement tolerance),
+    as the station estimated them (Huber), no outliers injected."""
+    from pathcorr.simulation.controller import measure, train_station
+    from pathcorr.simulation.random_cell import random_cell
+    from pathcorr.simulation.sensor_source import SimulatedSensor
+    from pathcorr.simulation.truth import draw_truth
+
+    cell = random_cell(np.random.default_rng([20261217, 10]))
+    sensor = SimulatedSensor(cell, 20261227)
+    station = train_station(cell, sensor)
+    out = []
+    for r in range(5):
+        sensor.truth = draw_truth(cell, sensor.rng, robots=sensor.truth.robots) if r else sensor.truth
+        out.append(measure(station, sensor, f"wo-{r}").estimate)
+    return out
+
+
+def _weights_and_sigma_ratio(est):
+    gauss = estimate(est.problem, EstimationSettings(robust="none"))
+    mask = est.problem.dof_mask & est.problem.valid[:, None]
+    sd = np.sqrt(np.diagonal(est.cov, axis1=1, axis2=2)[mask])
+    sd0 = np.sqrt(np.diagonal(gauss.cov, axis1=1, axis2=2)[mask])
+    return np.nanmean(est.weights < 0.9), float(np.median(sd / sd0))
+
+
+def test_a_turned_work_object_does_not_lock_in_robust_weights(turned_runs):
+    """The robust weights come from residuals of a linearisation near the iterate: without
+    outliers the Huber estimate's sigmas are the Gaussian one's (before, weights taken at
+    the first linearisation, theta = 0, down-weighted up to all 26 points and made the
+    sigmas up to 2x too large)."""
+    rotations = [np.degrees(np.linalg.norm(e.theta[3:])) for e in turned_runs]
+    assert max(rotations) > 0.4  # the case: a turn far from the first linearisation
+    for est in turned_runs:
+        low, ratio = _weights_and_sigma_ratio(est)
+        assert low <= 0.15 and ratio == pytest.approx(1.0, abs=0.05), (low, ratio)
