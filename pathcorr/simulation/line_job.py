@@ -1,0 +1,131 @@
+"""The main job on a simulated line: measure once, carry the shape, re-find at each station.
+
+Per work object: the measurement station's run (the cell's main job: train once, measure,
+correct, its own tables), then at each downstream station three ways to its tables, each
+applied by that station's own robots in its own true world (:mod:`pathcorr.simulation.line_truth`):
+
+* ``refind``: the carried shape and the station's re-finds (:func:`estimation.line.estimate_station`);
+* ``carry``: the measurement station's tables applied unchanged;
+* ``full``: a full measurement run at the station (an identically trained sensor robot).
+
+The station's estimate never reads the truth; the scores compare against it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from estimation.line import LineSettings, StationEstimate, estimate_station
+from estimation.line_shape import carry_shape
+from pathcorr.correction.pipeline import refused
+from pathcorr.line.model import Line
+from pathcorr.line.refinds import refind_set
+from pathcorr.simulation.apply import applied_errors
+from pathcorr.simulation.controller import measure, train_station
+from pathcorr.simulation.line_truth import draw_line_truth, line_robots, refind_values
+from pathcorr.simulation.runs import run_truth
+from pathcorr.simulation.sensor_source import SimulatedSensor
+from planner.distribute import distribute, point_estimates
+
+METHODS = ("refind", "carry", "full")
+"""The ways a downstream station gets its tables (module docstring)."""
+
+
+@dataclass(frozen=True)
+class ProgramScore:
+    """One program at one station for one work object: per applied row (M,) its squared 3-D
+    applied error (m^2, NaN where not applied) and predicted 3-D variance (m^2)."""
+
+    sq_error: np.ndarray
+    variance: np.ndarray
+
+
+@dataclass(frozen=True)
+class StationRun:
+    """One work object at one downstream station."""
+
+    station: str
+    estimate: StationEstimate
+    refinds: np.ndarray
+    """(m, 3) m the re-find values the station received."""
+    tables: dict[str, dict]
+    """Per method (:data:`METHODS`) the tables of the station's programs."""
+    scores: dict[str, dict[str, ProgramScore]]
+    """Per method and program the applied errors and predicted variances."""
+
+
+@dataclass(frozen=True)
+class LineRun:
+    """One work object down the line: the measurement station's run and each station's."""
+
+    workobject: str
+    measurement_tables: dict
+    measurement_scores: dict[str, ProgramScore]
+    stations: tuple[StationRun, ...]
+
+
+def _scores(plan, estimate, errors: dict, programs) -> dict[str, ProgramScore]:
+    out = {}
+    for p in plan.programs:
+        if p.program.name not in programs:
+            continue
+        _, cov = point_estimates(p, estimate)
+        var = np.trace(cov[:, :3, :3], axis1=1, axis2=2) + 3.0 * p.accuracy**2
+        out[p.program.name] = ProgramScore(np.sum(errors[p.program.name] ** 2, axis=1), var)
+    return out
+
+
+class LineJob:
+    """A trained line: the measurement station trained once, then work objects one by one."""
+
+    def __init__(self, line: Line, seed: int | None = None, settings: LineSettings | None = None) -> None:
+        self.line = line
+        self.seed = line.simulation.seed if seed is None else seed
+        cell = line.cell
+        self.rng = np.random.default_rng([self.seed, 18])
+        self.sensor = SimulatedSensor(cell, self.seed)
+        self.station = train_station(cell, self.sensor)
+        self.robots = line_robots(line, self.rng)
+        self.plan = self.station.planning()
+        self.refind_sets = {s.name: refind_set(cell, s) for s in line.downstream}
+        self.settings = settings or LineSettings()
+        self.count = 0
+
+    def run(self, full: bool = True) -> LineRun:
+        """One work object down the line (``full``: also the full re-measurement baseline)."""
+        line, cell, rng = self.line, self.line.cell, self.rng
+        name = f"wo-{self.count}"
+        self.count += 1
+        truth = draw_line_truth(line, rng, self.robots)
+        self.sensor.truth = truth.stations[0]
+        result = measure(self.station, self.sensor, name)
+        first = line.stations[0]
+        needed0 = run_truth(cell, truth.stations[0]).applications
+        errors0 = applied_errors(cell, truth.stations[0], needed0, result.tables, rng)
+        runs = []
+        for k, st in enumerate(line.stations[1:], start=1):
+            world = truth.stations[k]
+            shape = carry_shape(result.estimate, line.accumulated_deformation(k), line.deformation_length)
+            z = refind_values(line, st, world, rng)
+            settings = LineSettings(**{**self.settings.__dict__,
+                                       "stop_on_unobservable": st.on_unobservable == "stop"})
+            est = estimate_station(shape, self.refind_sets[st.name], z, st.placement_sigma, settings)
+            tables = distribute(self.plan, est)
+            if est.stopped:
+                tables = refused(tables)
+            needed = run_truth(cell, world).applications
+            methods = {"refind": (tables, est), "carry": (result.tables, result.estimate)}
+            if full:
+                self.sensor.truth = world
+                again = measure(self.station, self.sensor, f"{name}@{st.name}")
+                methods["full"] = (again.tables, again.estimate)
+            scores, all_tables = {}, {}
+            for method, (tabs, estimate) in methods.items():
+                errors = applied_errors(cell, world, needed, tabs, rng)
+                scores[method] = _scores(self.plan, estimate, errors, st.programs)
+                all_tables[method] = {p: tabs[p] for p in st.programs}
+            runs.append(StationRun(st.name, est, z, all_tables, scores))
+        return LineRun(name, {p: result.tables[p] for p in first.programs},
+                       _scores(self.plan, result.estimate, errors0, first.programs), tuple(runs))
