@@ -132,40 +132,82 @@ class StationEstimate:
     problem: object
     iterations: int
     solve_time: float
-    _shape: CarriedShape = field(repr=False)
-    _refinds: ShapePoints = field(repr=False)
+    _prior: StationPrior = field(repr=False)
+    _used: np.ndarray = field(repr=False)
     _u: np.ndarray = field(repr=False)
     _mu: np.ndarray = field(repr=False)
-    _S_uu: np.ndarray = field(repr=False)
+    _S_uu_inv: np.ndarray = field(repr=False)
     _P: np.ndarray = field(repr=False)
 
     def predict(self, feature: np.ndarray, arclength: np.ndarray,
                 p_wobj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Correction (Q, 6) and covariance (Q, 6, 6) at query points (feature (Q,) int,
         arclength (Q,) m, nominal ``p_wobj`` (Q, 3) m), as :meth:`estimation.Estimate.predict`."""
-        q = self._shape.points(feature, arclength)
-        return _conditional(self._shape, q, np.atleast_2d(np.asarray(p_wobj, dtype=float)), self.theta,
-                            self._refinds, self._u, self._mu, self._S_uu, self._P)
+        prior = self._prior
+        shape = prior.shape
+        q = shape.points(feature, arclength)
+        S_qJ = shape.cross(q, prior.points, prior.cache)[:, :, :, :3]
+        return _conditional(shape.mean(q), shape.marginal(q), S_qJ, self._used,
+                            np.atleast_2d(np.asarray(p_wobj, dtype=float)), self.theta, self._u, self._mu,
+                            self._S_uu_inv, self._P)
 
 
-def _conditional(shape: CarriedShape, q: ShapePoints, p_wobj: np.ndarray, theta: np.ndarray,
-                 refinds: ShapePoints, u: np.ndarray, mu: np.ndarray, S_uu: np.ndarray,
-                 P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and covariance of ``c(theta, p_q) + g_q`` given the station's posterior of (theta, u)."""
-    m_q, S_qq = shape.mean(q), shape.marginal(q)
+def _conditional(m_q: np.ndarray, S_qq: np.ndarray, S_qJ: np.ndarray, used: np.ndarray,
+                 p_wobj: np.ndarray, theta: np.ndarray, u: np.ndarray, mu: np.ndarray,
+                 S_uu_inv: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and covariance of ``c(theta, p_q) + g_q`` given the station's posterior of (theta, u).
+
+    ``m_q`` (Q, 6), ``S_qq`` (Q, 6, 6): the carried shape at the queries; ``S_qJ`` (Q, m, 6, 3)
+    its cross covariance with the translations at all re-finds, of which ``used`` are in ``u``.
+    """
     C = pose_correction_jacobian(theta, p_wobj)  # (Q, 6, 6)
     mean = pose_correction(theta, p_wobj) + m_q
     if u.size == 0:
         cov = C @ P[:6, :6] @ np.swapaxes(C, 1, 2) + S_qq
         return mean, 0.5 * (cov + np.swapaxes(cov, 1, 2))
-    S_qu = shape.cross(q, refinds)[:, :, :, :3]  # (Q, m, 6, 3): translations of u
-    S_qu = np.swapaxes(S_qu, 1, 2).reshape(len(q.feature), 6, -1)  # (Q, 6, 3m)
-    A = np.linalg.solve(S_uu, np.swapaxes(S_qu, 1, 2))  # S_uu^-1 S_uq: (Q, 3m, 6)
-    A = np.swapaxes(A, 1, 2)
-    mean = mean + A @ (u - mu)
-    B = np.concatenate([C, A], axis=2)  # (Q, 6, 6 + 3m)
-    cov = B @ P @ np.swapaxes(B, 1, 2) + S_qq - A @ np.swapaxes(S_qu, 1, 2)
+    Q, k = len(m_q), 3 * used.size
+    S_qu = np.swapaxes(S_qJ[:, used], 1, 2).reshape(Q * 6, k)  # rows (q, i), columns u
+    A = S_qu @ S_uu_inv  # (6Q, 3m): each query row's gain on u
+    mean = mean + (A @ (u - mu)).reshape(Q, 6)
+    # [C, A] P [C, A]^T - A S_uq as one batched product [B P, -S_qu] [B, A]^T, B = [C, A]
+    B = np.concatenate([C.reshape(Q * 6, 6), A], axis=1)  # (6Q, 6 + 3m)
+    W = np.concatenate([B @ P, -S_qu], axis=1).reshape(Q, 6, -1)
+    V = np.concatenate([B, A], axis=1).reshape(Q, 6, -1)
+    cov = W @ np.swapaxes(V, 1, 2) + S_qq
     return mean, 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+
+@dataclass(frozen=True)
+class StationPrior:
+    """What a station needs before its re-finds arrive (:func:`prepare_station`): the carried
+    shape at the re-find points and at the measurement's correction points, their covariances."""
+
+    shape: CarriedShape
+    refinds: RefindSet
+    points: ShapePoints
+    cache: tuple
+    mu: np.ndarray
+    """(m, 3) m the carried translations at the re-finds."""
+    S: np.ndarray
+    """(m, m, 3, 3) their covariance."""
+    m_q: np.ndarray
+    S_qq: np.ndarray
+    S_qJ: np.ndarray
+    """At the correction points: mean (N, 6), cov (N, 6, 6), cross with the re-finds (N, m, 6, 3)."""
+    prepare_time: float
+
+
+def prepare_station(shape: CarriedShape, refinds: RefindSet) -> StationPrior:
+    """Prepare a station's solve for one work object (once its measurement is done)."""
+    start = time.perf_counter()
+    points = shape.points(refinds.feature, refinds.arclength)
+    cache = shape.neighbours(points)
+    S = shape.cross(points, points, cache)[:, :, :3, :3]
+    problem = shape.estimate.problem
+    q = shape.points(problem.feature, problem.arclength)
+    return StationPrior(shape, refinds, points, cache, shape.mean(points)[:, :3], S, shape.mean(q),
+                        shape.marginal(q), shape.cross(q, points, cache)[:, :, :, :3],
+                        time.perf_counter() - start)
 
 
 def _rows(refinds: RefindSet, used: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -255,14 +297,18 @@ def _information(refinds: RefindSet, used: np.ndarray, theta: np.ndarray, S_uu: 
     return H.T @ np.linalg.solve(R_eff, H)
 
 
-def estimate_station(shape: CarriedShape, refinds: RefindSet, z: np.ndarray, placement_sigma: np.ndarray,
-                     settings: LineSettings | None = None) -> StationEstimate:
+def estimate_station(shape: CarriedShape | StationPrior, refinds: RefindSet | None, z: np.ndarray,
+                     placement_sigma: np.ndarray, settings: LineSettings | None = None) -> StationEstimate:
     """The station's pose and the carried corrections from its re-finds.
 
-    ``z`` (m, 3) m: each re-find's measured values along its rows (NaN in a used row: the
-    re-find failed); ``placement_sigma`` (6,) the fixture prior [m, rad].
+    ``shape`` is the carried shape (with the station's ``refinds``) or its
+    :func:`prepare_station` (``refinds`` None or the same); ``z`` (m, 3) m: each re-find's
+    measured values along its rows (NaN in a used row: the re-find failed);
+    ``placement_sigma`` (6,) the fixture prior [m, rad]. ``solve_time`` excludes the preparation.
     """
     settings = LineSettings() if settings is None else settings
+    prior = shape if isinstance(shape, StationPrior) else prepare_station(shape, refinds)
+    shape, refinds = prior.shape, prior.refinds
     start = time.perf_counter()
     m = len(refinds.names)
     z = np.asarray(z, dtype=float)
@@ -273,9 +319,7 @@ def estimate_station(shape: CarriedShape, refinds: RefindSet, z: np.ndarray, pla
     for j in range(m):
         if not np.all(np.isfinite(z[j, :refinds.n_rows[j]])):
             status[j] = "failed"
-    points = shape.points(refinds.feature, refinds.arclength)
-    mu_all = shape.mean(points)[:, :3]
-    S_all = shape.cross(points, points)[:, :, :3, :3]  # (m, m, 3, 3)
+    mu_all, S_all = prior.mu, prior.S
     total = 0
     while True:
         used = np.array([j for j in range(m) if status[j] == "ok"], dtype=np.int64)
@@ -301,15 +345,12 @@ def estimate_station(shape: CarriedShape, refinds: RefindSet, z: np.ndarray, pla
     stopped = bool(unseen) and settings.stop_on_unobservable
     reason = (f"the re-finds ({', '.join(refinds.names[j] for j in used) or 'none'}) cannot see "
               f"{', '.join(unseen)}" if unseen else "")
-    used_points = ShapePoints(points.feature[used], points.arclength[used],
-                              type(points.bridge)(*(getattr(points.bridge, f)[used] for f in
-                                                    ("left", "right", "k_left", "k_right", "q"))))
     est = shape.estimate
-    problem = est.problem
-    corr, cov = _conditional(shape, shape.points(problem.feature, problem.arclength), problem.p_wobj,
-                             theta, used_points, u, mu, S_uu, P)
+    S_uu_inv = np.linalg.inv(S_uu) if used.size else np.zeros((0, 0))
+    corr, cov = _conditional(prior.m_q, prior.S_qq, prior.S_qJ, used, est.problem.p_wobj, theta, u, mu,
+                             S_uu_inv, P)
     return StationEstimate(
         theta=theta, T_cov=P[:6, :6], status=tuple(status), predictive_norm=norm, detectable=detect,
         unobservable=unseen, information=lam, stopped=stopped, reason=reason, corrections=corr, cov=cov,
-        outlier=est.outlier, problem=problem, iterations=total, solve_time=time.perf_counter() - start,
-        _shape=shape, _refinds=used_points, _u=u, _mu=mu, _S_uu=S_uu, _P=P)
+        outlier=est.outlier, problem=est.problem, iterations=total, solve_time=time.perf_counter() - start,
+        _prior=prior, _used=used, _u=u, _mu=mu, _S_uu_inv=S_uu_inv, _P=P)

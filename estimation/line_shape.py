@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .estimate import Estimate
@@ -60,6 +61,45 @@ def _conditional_blocks(est: Estimate) -> tuple[np.ndarray, np.ndarray]:
     return 0.5 * (P + np.swapaxes(P, 1, 2)), N
 
 
+def _gains(P: np.ndarray, N: np.ndarray, next_point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Walking gains (N, 6, 6): ``up[k] = N_k P_next^-1`` (towards the start), ``down[k] = N_k^T P_k^-1``."""
+    up, down = np.zeros_like(P), np.zeros_like(P)
+    has = next_point >= 0
+    up[has] = np.swapaxes(np.linalg.solve(P[next_point[has]], np.swapaxes(N[has], 1, 2)), 1, 2)
+    down[has] = np.swapaxes(np.linalg.solve(P[has], N[has]), 1, 2)
+    return up, down
+
+
+@numba.njit(cache=True)
+def _walk(order: np.ndarray, at: np.ndarray, P: np.ndarray, up: np.ndarray, down: np.ndarray,
+          cols: np.ndarray) -> np.ndarray:
+    """``Sigma_{k,b|T}`` (n_f, B, 6, 6) along one feature (points ``order``) for the columns at
+    feature positions ``at`` (B,) of points ``cols`` (B,)."""
+    n, nb = order.size, at.size
+    out = np.zeros((n, nb, 6, 6))
+    for c in range(nb):
+        out[at[c], c] = P[cols[c]]
+        for k in range(at[c] - 1, -1, -1):
+            g = up[order[k]]
+            nxt = out[k + 1, c]
+            for i in range(6):
+                for j in range(6):
+                    acc = 0.0
+                    for m in range(6):
+                        acc += g[i, m] * nxt[m, j]
+                    out[k, c, i, j] = acc
+        for k in range(at[c] + 1, n):
+            g = down[order[k - 1]]
+            prv = out[k - 1, c]
+            for i in range(6):
+                for j in range(6):
+                    acc = 0.0
+                    for m in range(6):
+                        acc += g[i, m] * prv[m, j]
+                    out[k, c, i, j] = acc
+    return out
+
+
 @dataclass(frozen=True)
 class CarriedShape:
     """The shape a downstream station carries (see the module docstring).
@@ -74,7 +114,8 @@ class CarriedShape:
     deformation_sigma: np.ndarray
     deformation_length: float
     _P: np.ndarray
-    _N: np.ndarray
+    _up: np.ndarray
+    _down: np.ndarray
 
     def points(self, feature: np.ndarray, arclength: np.ndarray) -> ShapePoints:
         """Query points (Q,) on features (indices of the measurement problem's features)."""
@@ -107,34 +148,31 @@ class CarriedShape:
         cols = np.asarray(cols, dtype=np.int64)
         TT_inv_Td = np.linalg.solve(joint.T, np.swapaxes(joint.dT[cols], 1, 2))  # (B, 6, 6)
         out = np.einsum("kij,bjl->kbil", joint.dT, TT_inv_Td)  # through theta_0, all pairs
-        P, N = self._P, self._N
         for f in np.unique(feature[cols]):
             on = np.flatnonzero(feature[cols] == f)
             order = chain.order[feature[chain.order] == f]  # the feature's points in chain order
             at = np.searchsorted(chain.position[order], chain.position[cols[on]])
-            block = np.zeros((order.size, on.size, 6, 6))
-            block[at, np.arange(on.size)] = P[cols[on]]
-            for k in range(order.size - 2, -1, -1):  # towards the start: k < b
-                sel = at > k
-                if sel.any():
-                    i, j = order[k], order[k + 1]
-                    block[k, sel] = N[i] @ np.linalg.solve(P[j], block[k + 1, sel])
-            for k in range(1, order.size):  # towards the end: k > b
-                sel = at < k
-                if sel.any():
-                    i = order[k - 1]
-                    block[k, sel] = N[i].T @ np.linalg.solve(P[i], block[k - 1, sel])
+            block = _walk(order, at, self._P, self._up, self._down, cols[on])
             out[order[:, None], on[None, :]] += block
         return out
 
-    def cross(self, a: ShapePoints, b: ShapePoints) -> np.ndarray:
-        """``cov(g_a, g_b)`` (A, B, 6, 6) between two sets of query points (B small)."""
+    def neighbours(self, b: ShapePoints) -> tuple[np.ndarray, np.ndarray]:
+        """The correction points next to ``b`` (nb,) and their :meth:`columns` (N, nb, 6, 6)."""
+        bb = b.bridge
+        nb = np.unique(np.concatenate([bb.left[bb.left >= 0], bb.right[bb.right >= 0]]))
+        return nb, self.columns(nb)
+
+    def cross(self, a: ShapePoints, b: ShapePoints,
+              cache: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """``cov(g_a, g_b)`` (A, B, 6, 6) between two sets of query points (B small).
+
+        ``cache``: :meth:`neighbours` of ``b`` or of a superset of ``b``'s points.
+        """
         est = self.estimate
         ba, bb = a.bridge, b.bridge
-        nb = np.unique(np.concatenate([bb.left[bb.left >= 0], bb.right[bb.right >= 0]]))
         out = np.zeros((a.feature.size, b.feature.size, 6, 6))
+        nb, col = self.neighbours(b) if cache is None else cache
         if nb.size:
-            col = self.columns(nb)  # (N, nb, 6, 6)
             slot = np.searchsorted(nb, np.maximum(np.stack([bb.left, bb.right]), 0))  # (2, B)
             k_b = np.stack([np.where(bb.left >= 0, bb.k_left, 0.0), np.where(bb.right >= 0, bb.k_right, 0.0)])
             k_a = np.stack([np.where(ba.left >= 0, ba.k_left, 0.0), np.where(ba.right >= 0, ba.k_right, 0.0)])
@@ -175,4 +213,6 @@ def carry_shape(est: Estimate, deformation_sigma: np.ndarray, deformation_length
     the station that carries it, ``deformation_length`` (m) its correlation length.
     """
     P, N = _conditional_blocks(est)
-    return CarriedShape(est, np.asarray(deformation_sigma, dtype=float), float(deformation_length), P, N)
+    up, down = _gains(P, N, est.chain.next_point)
+    return CarriedShape(est, np.asarray(deformation_sigma, dtype=float), float(deformation_length),
+                        P, up, down)
