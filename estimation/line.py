@@ -297,6 +297,14 @@ def _information(refinds: RefindSet, used: np.ndarray, theta: np.ndarray, S_uu: 
     return H.T @ np.linalg.solve(R_eff, H)
 
 
+def pose_information(prior: StationPrior, used: np.ndarray, theta: np.ndarray | None = None) -> np.ndarray:
+    """The information (6, 6) of the re-finds ``used`` (indices) on the station's pose, the
+    carried shape integrated out, linearised at ``theta`` (default 0)."""
+    used = np.asarray(used, dtype=np.int64)
+    S = np.swapaxes(prior.S[np.ix_(used, used)], 1, 2).reshape(3 * used.size, 3 * used.size)
+    return _information(prior.refinds, used, np.zeros(6) if theta is None else theta, 0.5 * (S + S.T), None)
+
+
 def estimate_station(shape: CarriedShape | StationPrior, refinds: RefindSet | None, z: np.ndarray,
                      placement_sigma: np.ndarray, settings: LineSettings | None = None) -> StationEstimate:
     """The station's pose and the carried corrections from its re-finds.

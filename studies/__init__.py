@@ -18,6 +18,7 @@ STUDIES: dict[str, str] = {
     "compensation": "approximate positioning with and without eq. 8 vs zone, speed, jitter; run time",
     "robots": "corrections applied by the measuring robot vs by other robots, eq. 8 vs joint",
     "estimators": "per-point eq. 8 vs joint estimate vs frame shift only vs the bound",
+    "line": "a line: re-finds against the carried shape vs carrying vs a full re-measurement per station",
 }
 """Study name -> what it answers (module ``studies.<name>``)."""
 

@@ -51,6 +51,8 @@ def run(args: argparse.Namespace) -> int:
     from pathcorr.simulation.job_report import outcomes, run_json, run_text
     from planner.outcome import STOP_EXIT
 
+    if getattr(args, "line", None) is not None:
+        return run_line(args)
     cell = load_cell(args.cell)
     if args.json:
         check_file(args.json, "--json")
@@ -72,6 +74,22 @@ def run(args: argparse.Namespace) -> int:
         print(f"pathcorr: stop: {', '.join(stopped)}: a robot with on_reject = stop got rejected rows or "
               f"rows out of tolerance (exit {STOP_EXIT})", file=sys.stderr)
         return STOP_EXIT
+    return 0
+
+
+def run_line(args: argparse.Namespace) -> int:
+    """``pathcorr run --line``: one work object down a simulated line, each station's tables."""
+    from pathcorr.line.loader import load_line
+    from pathcorr.simulation.line_job import LineJob
+    from pathcorr.simulation.line_report import line_text
+
+    if args.cell or args.json or args.motion != "flyby":
+        print("pathcorr: run --line takes the cell from the line file and writes no JSON "
+              "(--cell, --json, --motion are for a single cell)", file=sys.stderr)
+        return 1
+    line = load_line(None if args.line == "default" else args.line)
+    job = LineJob(line, seed=args.seed)
+    print(line_text(job, job.run()))
     return 0
 
 

@@ -75,6 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--motion", choices=("flyby", "stop"), default="flyby",
                      help="measurement motion: fly-by (approximate positioning) or stop-and-go")
     run.add_argument("--json", default=None, metavar="FILE", help="also write the run as JSON")
+    run.add_argument("--line", nargs="?", const="default", default=None, metavar="LINE.toml",
+                     help="run a line instead (default: the embedded default line): measure once, "
+                          "re-find at each station, print each station's tables (docs/lines.md)")
     _archive_options(run, "archive the cell, the training and the run")
     run.set_defaults(func=commands.run)
     runs = sub.add_parser("runs", help="list or show the runs of an archive").add_subparsers(

@@ -13,11 +13,11 @@ The station's estimate never reads the truth; the scores compare against it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from estimation.line import LineSettings, StationEstimate, estimate_station
+from estimation.line import LineSettings, RefindSet, StationEstimate, estimate_station
 from estimation.line_shape import carry_shape
 from pathcorr.correction.pipeline import refused
 from pathcorr.line.model import Line
@@ -93,8 +93,21 @@ class LineJob:
         self.settings = settings or LineSettings()
         self.count = 0
 
-    def run(self, full: bool = True) -> LineRun:
-        """One work object down the line (``full``: also the full re-measurement baseline)."""
+    def refind(self, station, shape, z: np.ndarray, count: int | None = None) -> tuple[StationEstimate, dict]:
+        """The station's estimate and tables from its first ``count`` re-finds (all: None)."""
+        rs = self.refind_sets[station.name]
+        if count is not None:
+            rs = RefindSet(rs.names[:count], *(getattr(rs, f)[:count] for f in
+                                               ("feature", "arclength", "p_wobj", "axes", "n_rows", "noise")))
+            z = z[:count]
+        settings = replace(self.settings, stop_on_unobservable=station.on_unobservable == "stop")
+        est = estimate_station(shape, rs, z, station.placement_sigma, settings)
+        tables = distribute(self.plan, est)
+        return est, refused(tables) if est.stopped else tables
+
+    def run(self, full: bool = True, counts: dict[str, tuple[int, ...]] | None = None) -> LineRun:
+        """One work object down the line (``full``: also the full re-measurement baseline;
+        ``counts``: per station also the tables from its first k re-finds, method ``"refind k"``)."""
         line, cell, rng = self.line, self.line.cell, self.rng
         name = f"wo-{self.count}"
         self.count += 1
@@ -109,14 +122,11 @@ class LineJob:
             world = truth.stations[k]
             shape = carry_shape(result.estimate, line.accumulated_deformation(k), line.deformation_length)
             z = refind_values(line, st, world, rng)
-            settings = LineSettings(**{**self.settings.__dict__,
-                                       "stop_on_unobservable": st.on_unobservable == "stop"})
-            est = estimate_station(shape, self.refind_sets[st.name], z, st.placement_sigma, settings)
-            tables = distribute(self.plan, est)
-            if est.stopped:
-                tables = refused(tables)
+            est, tables = self.refind(st, shape, z)
             needed = run_truth(cell, world).applications
             methods = {"refind": (tables, est), "carry": (result.tables, result.estimate)}
+            for count in (counts or {}).get(st.name, ()):
+                methods[f"refind {count}"] = self.refind(st, shape, z, count)[::-1]
             if full:
                 self.sensor.truth = world
                 again = measure(self.station, self.sensor, f"{name}@{st.name}")
@@ -129,3 +139,18 @@ class LineJob:
             runs.append(StationRun(st.name, est, z, all_tables, scores))
         return LineRun(name, {p: result.tables[p] for p in first.programs},
                        _scores(self.plan, result.estimate, errors0, first.programs), tuple(runs))
+
+
+def pooled(runs: list[LineRun], station: str, program: str, method: str) -> tuple[float, float, int]:
+    """Applied 3-D error RMS (m), predicted RMS 1-sigma (m) and rows, pooled over ``runs``."""
+    sq, var = [], []
+    for run in runs:
+        st = next(s for s in run.stations if s.station == station)
+        score = st.scores[method][program]
+        ok = np.isfinite(score.sq_error)
+        sq.append(score.sq_error[ok])
+        var.append(score.variance[ok])
+    sq_all, var_all = np.concatenate(sq), np.concatenate(var)
+    if not sq_all.size:
+        return float("nan"), float("nan"), 0
+    return float(np.sqrt(np.mean(sq_all))), float(np.sqrt(np.mean(var_all))), int(sq_all.size)

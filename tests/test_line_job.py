@@ -1,0 +1,61 @@
+"""Lines (issue 18): the simulated line job, ``pathcorr run --line`` and ``pathcorr study line --quick``."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pathcorr.cli import main as cli_main
+from pathcorr.line.loader import load_line
+from pathcorr.simulation.line_job import LineJob, pooled
+
+
+@pytest.fixture(scope="module")
+def job_runs():
+    job = LineJob(load_line(), seed=7)
+    return job, [job.run() for _ in range(2)]
+
+
+def test_line_job_corrects_each_station(job_runs):
+    """Re-found tables beat carried ones at every downstream station (truth: the simulator's)."""
+    job, runs = job_runs
+    for st in job.line.downstream:
+        for prog in st.programs:
+            refind, _, n = pooled(runs, st.name, prog, "refind")
+            carry = pooled(runs, st.name, prog, "carry")[0]
+            assert n > 0 and refind < carry / 2, (st.name, prog, refind, carry)
+        for run in runs:
+            est = next(s for s in run.stations if s.station == st.name).estimate
+            assert est.status == ("ok",) * len(st.refinds) and est.unobservable == ()
+
+
+def test_a_failed_refind_is_flagged_and_costs_its_information(job_runs):
+    job, _ = job_runs
+    line = job.line
+    st = line.station("respot")
+    run = job.run()
+    station = next(s for s in run.stations if s.station == "respot")
+    shape = station.estimate._prior.shape
+    z = station.refinds.copy()
+    z[5] = np.nan  # the only search along x fails
+    est, tables = job.refind(st, shape, z)
+    assert est.status[5] == "failed" and "x" in est.unobservable
+    assert np.sqrt(est.T_cov[0, 0]) > 0.8 * st.placement_sigma[0]  # x from the fixture prior
+    assert all(r.sigma >= 0 for t in tables.values() for r in t.rows)
+
+
+def test_run_line_prints_each_stations_tables(capsys):
+    assert cli_main(["run", "--line", "--no-archive", "--seed", "3"]) == 0
+    out = capsys.readouterr().out
+    for name in ("framing", "respot", "sealing"):
+        assert f"station '{name}'" in out
+    assert "table weld (robot weld1, re-found)" in out and "table inspect (robot inspect1, re-found)" in out
+    assert "T6" in out and "L4" in out
+
+
+def test_line_study_quick(tmp_path):
+    out = tmp_path / "line"
+    assert cli_main(["study", "line", "--quick", "--out", str(out), "--seed", "5"]) == 0
+    text = (out / "README.md").read_text()
+    assert "pathcorr study line --quick --seed 5" in text and "respot / weld" in text
+    assert (out / "figure.png").stat().st_size > 0
