@@ -80,18 +80,24 @@ def _scores(plan, estimate, errors: dict, programs) -> dict[str, ProgramScore]:
 class LineJob:
     """A trained line: the measurement station trained once, then work objects one by one."""
 
-    def __init__(self, line: Line, seed: int | None = None, settings: LineSettings | None = None) -> None:
+    def __init__(self, line: Line, seed: int | None = None, settings: LineSettings | None = None,
+                 redraw_robots: bool = True) -> None:
         self.line = line
         self.seed = line.simulation.seed if seed is None else seed
         cell = line.cell
         self.rng = np.random.default_rng([self.seed, 18])
         self.sensor = SimulatedSensor(cell, self.seed)
         self.station = train_station(cell, self.sensor)
-        self.robots = line_robots(line, self.rng)
+        # the measuring robot stays the one the points were trained with
+        self.robots = line_robots(line, self.rng, self.sensor.truth.robots[cell.sensor.robot])
         self.plan = self.station.planning()
         self.refind_sets = {s.name: refind_set(cell, s) for s in line.downstream}
         self.settings = settings or LineSettings()
         self.count = 0
+        self.redraw_robots = redraw_robots
+        """Every work object meets new application robots (kinematic errors drawn again, as
+        :func:`pathcorr.simulation.calibration.calibrate` does): the predicted 1-sigma uses the
+        robots' accuracy figures, an ensemble statement; False keeps each station's robots."""
 
     def refind(self, station, shape, z: np.ndarray, count: int | None = None) -> tuple[StationEstimate, dict]:
         """The station's estimate and tables from its first ``count`` re-finds (all: None)."""
@@ -111,6 +117,8 @@ class LineJob:
         line, cell, rng = self.line, self.line.cell, self.rng
         name = f"wo-{self.count}"
         self.count += 1
+        if self.count > 1 and self.redraw_robots:  # a new draw of every station's robots
+            self.robots = line_robots(line, rng, self.robots[0][cell.sensor.robot])
         truth = draw_line_truth(line, rng, self.robots)
         self.sensor.truth = truth.stations[0]
         result = measure(self.station, self.sensor, name)

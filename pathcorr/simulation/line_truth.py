@@ -43,12 +43,13 @@ def line_positions(line: Line) -> dict[str, np.ndarray]:
     return {k: np.unique(np.round(np.array(v, dtype=float), 12)) for k, v in pos.items()}
 
 
-def line_robots(line: Line, rng: np.random.Generator) -> tuple[dict, ...]:
-    """True robots per station (the measuring robot shared)."""
+def line_robots(line: Line, rng: np.random.Generator, measuring=None) -> tuple[dict, ...]:
+    """True robots per station; the measuring robot shared: ``measuring`` (the one the
+    points were trained with) or the first station's draw."""
     out = [draw_robots(line.cell, rng) for _ in line.stations]
     meas = line.cell.sensor.robot
-    for robots in out[1:]:
-        robots[meas] = out[0][meas]
+    for robots in out:
+        robots[meas] = out[0][meas] if measuring is None else measuring
     return tuple(out)
 
 
