@@ -139,6 +139,11 @@ class StationEstimate:
     _S_uu_inv: np.ndarray = field(repr=False)
     _P: np.ndarray = field(repr=False)
 
+    @property
+    def shape(self) -> CarriedShape:
+        """The carried shape this estimate was made from."""
+        return self._prior.shape
+
     def predict(self, feature: np.ndarray, arclength: np.ndarray,
                 p_wobj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Correction (Q, 6) and covariance (Q, 6, 6) at query points (feature (Q,) int,
@@ -210,21 +215,32 @@ def prepare_station(shape: CarriedShape, refinds: RefindSet) -> StationPrior:
                         time.perf_counter() - start)
 
 
-def _rows(refinds: RefindSet, used: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Stacked rows of the used re-finds: owner (r,), axis (r, 3), noise (r,)."""
+def _points_of(refinds: RefindSet, used: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Re-finds at one feature point share its carried translation: the representative re-find
+    (indices into ``refinds``) of each distinct point, and each used re-find's point (len(used),)."""
+    keys = [(int(refinds.feature[j]), round(float(refinds.arclength[j]), 9)) for j in used]
+    distinct = list(dict.fromkeys(keys))
+    point_of = np.array([distinct.index(k) for k in keys], dtype=np.int64)
+    reps = np.array([used[keys.index(k)] for k in distinct], dtype=np.int64)
+    return reps, point_of
+
+
+def _rows(refinds: RefindSet, used: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Stacked rows of the used re-finds: owner (r,) (index into ``used``), its feature point
+    (r,) (:func:`_points_of`), axis (r, 3), noise (r,)."""
     if used.size == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros(0)
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros(0)
     owner = np.concatenate([np.full(refinds.n_rows[j], k) for k, j in enumerate(used)])
     axis = np.concatenate([refinds.axes[j, :refinds.n_rows[j]] for j in used])
     noise = np.concatenate([np.full(refinds.n_rows[j], refinds.noise[j]) for j in used])
-    return owner, axis, noise
+    return owner, _points_of(refinds, used)[1][owner], axis, noise
 
 
 def _solve(refinds: RefindSet, z_rows: np.ndarray, used: np.ndarray, mu: np.ndarray, S_uu: np.ndarray,
            sigma: np.ndarray, settings: LineSettings) -> tuple:
     """Gauss-Newton with GTSAM on (theta, u): returns theta, u, P (joint cov), iterations, H (whitened)."""
-    owner, axis, noise = _rows(refinds, used)
-    m3 = 3 * used.size
+    owner, point, axis, noise = _rows(refinds, used)
+    m3 = mu.size
     theta = np.zeros(6)
     prior_model = gtsam.noiseModel.Unit.Create(6)
     if m3:
@@ -243,7 +259,7 @@ def _solve(refinds: RefindSet, z_rows: np.ndarray, used: np.ndarray, mu: np.ndar
         H_x = np.einsum("ri,rij->rj", axis, C) / noise[:, None]  # (r, 6)
         H_u = np.zeros((owner.size, m3))
         for r in range(owner.size):
-            H_u[r, 3 * owner[r]:3 * owner[r] + 3] = axis[r] / noise[r]
+            H_u[r, 3 * point[r]:3 * point[r] + 3] = axis[r] / noise[r]
         b = (z_rows - np.einsum("ri,ri->r", axis, c) + np.einsum("ri,rij,j->r", axis, C, theta)) / noise
         graph = gtsam.GaussianFactorGraph()
         graph.add(gtsam.JacobianFactor(X, np.diag(1.0 / sigma), np.zeros(6), prior_model))
@@ -285,14 +301,14 @@ def _loo(H: np.ndarray, b: np.ndarray, x: np.ndarray, P: np.ndarray, owner: np.n
 def _information(refinds: RefindSet, used: np.ndarray, theta: np.ndarray, S_uu: np.ndarray,
                  sigma: np.ndarray) -> np.ndarray:
     """The re-finds' information on theta (6, 6), u integrated out."""
-    owner, axis, noise = _rows(refinds, used)
+    owner, point, axis, noise = _rows(refinds, used)
     if owner.size == 0:
         return np.zeros((6, 6))
     C = pose_correction_jacobian(theta, refinds.p_wobj[used][owner])[:, :3, :]
     H = np.einsum("ri,rij->rj", axis, C)
-    E = np.zeros((owner.size, 3 * used.size))
+    E = np.zeros((owner.size, S_uu.shape[0]))
     for r in range(owner.size):
-        E[r, 3 * owner[r]:3 * owner[r] + 3] = axis[r]
+        E[r, 3 * point[r]:3 * point[r] + 3] = axis[r]
     R_eff = E @ S_uu @ E.T + np.diag(noise**2)
     return H.T @ np.linalg.solve(R_eff, H)
 
@@ -301,7 +317,8 @@ def pose_information(prior: StationPrior, used: np.ndarray, theta: np.ndarray | 
     """The information (6, 6) of the re-finds ``used`` (indices) on the station's pose, the
     carried shape integrated out, linearised at ``theta`` (default 0)."""
     used = np.asarray(used, dtype=np.int64)
-    S = np.swapaxes(prior.S[np.ix_(used, used)], 1, 2).reshape(3 * used.size, 3 * used.size)
+    reps = _points_of(prior.refinds, used)[0]
+    S = np.swapaxes(prior.S[np.ix_(reps, reps)], 1, 2).reshape(3 * reps.size, 3 * reps.size)
     return _information(prior.refinds, used, np.zeros(6) if theta is None else theta, 0.5 * (S + S.T), None)
 
 
@@ -331,8 +348,9 @@ def estimate_station(shape: CarriedShape | StationPrior, refinds: RefindSet | No
     total = 0
     while True:
         used = np.array([j for j in range(m) if status[j] == "ok"], dtype=np.int64)
-        mu = mu_all[used].reshape(-1)
-        S_uu = np.swapaxes(S_all[np.ix_(used, used)], 1, 2).reshape(3 * used.size, 3 * used.size)
+        reps = _points_of(refinds, used)[0]
+        mu = mu_all[reps].reshape(-1)
+        S_uu = np.swapaxes(S_all[np.ix_(reps, reps)], 1, 2).reshape(3 * reps.size, 3 * reps.size)
         S_uu = 0.5 * (S_uu + S_uu.T)
         z_rows = np.concatenate([z[j, :refinds.n_rows[j]] for j in used]) if used.size else np.zeros(0)
         theta, u, P, its, (H, b, owner, _, noise) = _solve(refinds, z_rows, used, mu, S_uu, sigma,
@@ -355,10 +373,10 @@ def estimate_station(shape: CarriedShape | StationPrior, refinds: RefindSet | No
               f"{', '.join(unseen)}" if unseen else "")
     est = shape.estimate
     S_uu_inv = np.linalg.inv(S_uu) if used.size else np.zeros((0, 0))
-    corr, cov = _conditional(prior.m_q, prior.S_qq, prior.S_qJ, used, est.problem.p_wobj, theta, u, mu,
+    corr, cov = _conditional(prior.m_q, prior.S_qq, prior.S_qJ, reps, est.problem.p_wobj, theta, u, mu,
                              S_uu_inv, P)
     return StationEstimate(
         theta=theta, T_cov=P[:6, :6], status=tuple(status), predictive_norm=norm, detectable=detect,
         unobservable=unseen, information=lam, stopped=stopped, reason=reason, corrections=corr, cov=cov,
         outlier=est.outlier, problem=est.problem, iterations=total, solve_time=time.perf_counter() - start,
-        _prior=prior, _used=used, _u=u, _mu=mu, _S_uu_inv=S_uu_inv, _P=P)
+        _prior=prior, _used=reps, _u=u, _mu=mu, _S_uu_inv=S_uu_inv, _P=P)

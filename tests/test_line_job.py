@@ -59,3 +59,18 @@ def test_line_study_quick(tmp_path):
     text = (out / "README.md").read_text()
     assert "pathcorr study line --quick --seed 5" in text and "respot / weld" in text
     assert (out / "figure.png").stat().st_size > 0
+
+
+def test_plan_refind_finds_a_set_that_sees_every_dof(job_runs):
+    """The greedy plan on the respot station: with few re-finds DOFs are unseen and named, the
+    planned set sees all six with at most 8, and more re-finds never predict worse."""
+    from planner.points.refind import plan_station, refind_report
+
+    job, runs = job_runs
+    st = job.line.station("respot")
+    shape = next(s for s in runs[0].stations if s.station == "respot").estimate.shape
+    counts = plan_station(job.line, st, shape, job.plan, 8)
+    assert counts[0].unseen and not counts[-1].unseen
+    worst = [c.worst_sigma["weld"] for c in counts]
+    assert all(b <= a * 1.001 for a, b in zip(worst, worst[1:], strict=False))
+    assert "re-finds see every pose DOF" in refind_report(job.line, st, counts, job.plan)

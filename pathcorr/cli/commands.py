@@ -269,6 +269,27 @@ def robot_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def plan_refind(args: argparse.Namespace) -> int:
+    """``pathcorr plan refind``: a station's re-finds planned on one simulated measurement."""
+    from pathcorr.errors import PlanningError
+    from pathcorr.line.loader import load_line
+    from pathcorr.simulation.line_job import LineJob
+    from planner.points.refind import plan_station, refind_report
+
+    line = load_line(args.line)
+    station = line.station(args.station)
+    if station.measures:
+        raise PlanningError(f"station {station.name!r} is the measurement station: it needs no re-finds; "
+                            f"downstream: {', '.join(s.name for s in line.downstream)}")
+    if args.count < 1:
+        raise PlanningError(f"--count must be >= 1, got {args.count}")
+    job = LineJob(line, seed=args.seed)
+    run = job.run(full=False)
+    shape = next(s for s in run.stations if s.station == station.name).estimate.shape
+    print(refind_report(line, station, plan_station(line, station, shape, job.plan, args.count), job.plan))
+    return 0
+
+
 def plan_points(args: argparse.Namespace) -> int:
     import math
     from pathlib import Path

@@ -166,6 +166,13 @@ def build_parser() -> argparse.ArgumentParser:
     points.add_argument("--write", default=None, metavar="CELL.toml",
                         help="also write the cell with the planned correction points")
     points.set_defaults(func=commands.plan_points)
+    refind = plan.add_parser("refind", help="choose a line station's re-finds: how many, where, in which "
+                             "directions, and the accuracy each count gives (docs/lines.md)")
+    refind.add_argument("--line", default=None, help="line file (default: the embedded default line)")
+    refind.add_argument("--station", required=True, help="a downstream station of the line")
+    refind.add_argument("--count", type=int, default=8, help="re-finds to plan at most (default 8)")
+    refind.add_argument("--seed", type=SEED, default=None, help="seed of the simulated measurement run")
+    refind.set_defaults(func=commands.plan_refind)
     study = sub.add_parser("study", help="run a planning study: tables, a figure and its answer "
                                          "(density, compensation, robots, estimators)")
     study.add_argument("name", metavar="NAME", help="density, compensation, robots or estimators")
