@@ -5,8 +5,9 @@ Run from the repository root as a module; it pins itself to one CPU:
     .venv/bin/python -m benchmarks.line [--points 500] [--repeats 30]
 
 One synthetic measurement run (:mod:`estimation.synthetic`, three features) is estimated
-jointly; its shape is carried to a station with six 1-D touch re-finds (two along each
-work-object axis, spread over the features) and 0.1 mm noise. Medians in ms, candidates
+jointly; its shape is carried to a station with six 1-D touch re-finds of 0.1 mm noise,
+chosen by :func:`estimation.line_design.plan_refinds` among searches along x, y and z at 24
+points spread over the features (so that every pose DOF is seen). Medians in ms, candidates
 interleaved round by round (the machine is shared):
 
 * ``carry``: :func:`estimation.line_shape.carry_shape` (once per work object and station);
@@ -35,19 +36,25 @@ import numpy as np  # noqa: E402
 from benchmarks.estimation import interleaved_ms  # noqa: E402
 from estimation import estimate, prepare_prior  # noqa: E402
 from estimation.line import RefindSet, estimate_station, prepare_station  # noqa: E402
+from estimation.line_design import plan_refinds  # noqa: E402
 from estimation.line_shape import carry_shape  # noqa: E402
 from estimation.model import pose_correction  # noqa: E402
 from estimation.synthetic import make_layout, sample  # noqa: E402
 
 
-def touch_set(problem, count: int = 6, noise: float = 1e-4) -> RefindSet:
-    """``count`` touch searches: spread over the points, directions x, y, z in turn."""
-    idx = np.linspace(0, problem.n_points - 1, count).astype(int)
-    axes = np.zeros((count, 3, 3))
-    for j in range(count):
-        axes[j, 0, j % 3] = 1.0
-    return RefindSet(tuple(f"T{j + 1}" for j in range(count)), problem.feature[idx], problem.arclength[idx],
-                     problem.p_wobj[idx], axes, np.ones(count, dtype=np.int64), np.full(count, noise))
+def touch_candidates(problem, spots: int = 24, noise: float = 1e-4) -> RefindSet:
+    """Touch searches along x, y and z at ``spots`` points spread over the correction points."""
+    idx = np.repeat(np.linspace(0, problem.n_points - 1, spots).astype(int), 3)
+    axes = np.zeros((idx.size, 3, 3))
+    axes[np.arange(idx.size), 0, np.arange(idx.size) % 3] = 1.0
+    return RefindSet(tuple(f"T{j + 1}" for j in range(idx.size)), problem.feature[idx],
+                     problem.arclength[idx], problem.p_wobj[idx], axes, np.ones(idx.size, dtype=np.int64), np.full(idx.size, noise))
+
+
+def subset(rs: RefindSet, idx: np.ndarray) -> RefindSet:
+    """The re-finds ``idx`` of ``rs``."""
+    fields = ("feature", "arclength", "p_wobj", "axes", "n_rows", "noise")
+    return RefindSet(tuple(rs.names[i] for i in idx), *(getattr(rs, f)[idx] for f in fields))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -65,8 +72,9 @@ def main(argv: list[str] | None = None) -> None:
     est = estimate(problem, prior=prior)
     deformation = np.array([5e-5] * 3 + [1.7e-4] * 3)
     shape = carry_shape(est, deformation, 0.1)
-    rs = touch_set(problem)
     sigma = np.array([1e-3] * 3 + [2.6e-3] * 3)
+    candidates = touch_candidates(problem)
+    rs = subset(candidates, plan_refinds(shape, candidates, sigma, 6, problem.p_wobj).order)
     theta = sigma * rng.standard_normal(6)
     idx = [int(np.argmin(np.abs(problem.arclength - s) + 1e3 * (problem.feature != f)))
            for f, s in zip(rs.feature, rs.arclength, strict=True)]

@@ -13,7 +13,8 @@ surface normal: 2; a 3-D point: 3), with ``u_j`` the translation of the carried 
 at ``p_j``: ``u ~ N(mu, S_uu)`` jointly over the re-finds (the carried marginal, the shape
 change included). GTSAM eliminates the linear graph on ``(theta, u)``: the fixture prior,
 the carried prior on ``u`` (one dense factor) and the re-find rows linearised at the
-iterate (Gauss-Newton until the step is below ``tol`` whitened sigmas); the joint
+iterate (Gauss-Newton until the linearisation error at the new iterate is below ``tol``
+whitened sigmas); the joint
 covariance of ``(theta, u)`` is ``R^-1 R^-T`` of the Bayes net. Every other point ``q`` is
 the Gaussian conditional of the carried shape given ``u``:
 
@@ -275,11 +276,15 @@ def _solve(refinds: RefindSet, z_rows: np.ndarray, used: np.ndarray, mu: np.ndar
         P_ordered = R_inv @ R_inv.T
         perm = np.r_[m3:m3 + 6, 0:m3]  # to (theta, u)
         P = P_ordered[np.ix_(perm, perm)]
-        step = np.abs(H_x @ (new_theta - theta)).max(initial=0.0)
-        theta = new_theta
-        if step < settings.tol or iterations >= settings.max_iterations:
+        # linearisation error at the new iterate (whitened): below tol the linear model is exact
+        # there to tol sigmas and the solve is done (covariances linearised at ``theta``)
+        c_new = pose_correction(new_theta, p)[:, :3]
+        mismatch = np.abs(np.einsum("ri,ri->r", axis, c_new - c)
+                          - np.einsum("ri,rij,j->r", axis, C, new_theta - theta)) / noise
+        if mismatch.max(initial=0.0) < settings.tol or iterations >= settings.max_iterations:
             H = np.hstack([H_x, H_u])
-            return theta, u, P, iterations, (H, b, owner, axis, noise)
+            return new_theta, u, P, iterations, (H, b, owner, axis, noise)
+        theta = new_theta
 
 
 def _loo(H: np.ndarray, b: np.ndarray, x: np.ndarray, P: np.ndarray, owner: np.ndarray,

@@ -18,7 +18,7 @@ import numpy as np
 
 from pathcorr.line.loader import load_line
 from pathcorr.simulation.line_job import LineJob, pooled
-from studies.common import StudyResult, new_figure, progress, study_cli
+from studies.common import StudyResult, new_figure, plain_log_axes, progress, study_cli
 
 NAME = "line"
 FULL = {"runs": 40, "all_counts": True}
@@ -138,6 +138,8 @@ def _figure(rows, line):
             ax.axhline(full[ERROR], color=color, ls="--", lw=1, label=f"{prog}: full re-measurement")
             ax.axhline(carry[ERROR], color=color, ls="-.", lw=1, label=f"{prog}: carried unchanged")
         ax.set_yscale("log")
+        plain_log_axes(ax)
+        ax.set_xticks(range(1, len(st.refinds) + 1))
         ax.set_xlabel("re-finds used")
         ax.set_ylabel("applied 3-D error RMS [mm]")
         ax.set_title(f"station {st.name}")

@@ -4,9 +4,9 @@ At each downstream station, with its <= 6 re-finds: the applied error (3-D, the 
 robots' own errors included, against the simulator's truth) is within 15 % of a full
 re-measurement at that station and at least 3x better than carrying the corrections
 unchanged; observed / predicted 1-sigma in [0.85, 1.15] per station and program.
-Measured (seed 11, 40 work objects, 2026-12-17): respot/weld +4 %, 5.3x, 0.93; sealing/clean
--8 %, 7x, 0.99; sealing/inspect +7 %, 8x, 1.03 (``PYTHONPATH=. python -m studies.line``
-prints the full study).
+Measured (seed 11, 40 work objects, 2026-12-17; vs full, carry / re-find, observed / predicted):
+respot/weld +4.4 %, 5.3x, 0.94; sealing/clean -3.0 %, 7.3x, 0.99; sealing/inspect +9.0 %,
+7.7x, 1.06 (docs/lines.md; ``pathcorr study line`` sweeps the number of re-finds).
 """
 
 from __future__ import annotations

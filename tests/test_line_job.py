@@ -1,4 +1,5 @@
-"""Lines (issue 18): the simulated line job, ``pathcorr run --line`` and ``pathcorr study line --quick``."""
+"""Lines (issue 18): the simulated line job, ``pathcorr run --line``, the re-find plan
+(``pathcorr study line --quick`` runs in tests/test_studies.py)."""
 
 from __future__ import annotations
 
@@ -51,14 +52,6 @@ def test_run_line_prints_each_stations_tables(capsys):
         assert f"station '{name}'" in out
     assert "table weld (robot weld1, re-found)" in out and "table inspect (robot inspect1, re-found)" in out
     assert "T6" in out and "L4" in out
-
-
-def test_line_study_quick(tmp_path):
-    out = tmp_path / "line"
-    assert cli_main(["study", "line", "--quick", "--out", str(out), "--seed", "5"]) == 0
-    text = (out / "README.md").read_text()
-    assert "pathcorr study line --quick --seed 5" in text and "respot / weld" in text
-    assert (out / "figure.png").stat().st_size > 0
 
 
 def test_plan_refind_finds_a_set_that_sees_every_dof(job_runs):

@@ -174,8 +174,8 @@ def build_parser() -> argparse.ArgumentParser:
     refind.add_argument("--seed", type=SEED, default=None, help="seed of the simulated measurement run")
     refind.set_defaults(func=commands.plan_refind)
     study = sub.add_parser("study", help="run a planning study: tables, a figure and its answer "
-                                         "(density, compensation, robots, estimators)")
-    study.add_argument("name", metavar="NAME", help="density, compensation, robots or estimators")
+                                         "(density, compensation, robots, estimators, line)")
+    study.add_argument("name", metavar="NAME", help="density, compensation, robots, estimators or line")
     study.add_argument("--quick", action="store_true", help="a small version (seconds; the tests run it)")
     study.add_argument("--out", default=None, metavar="DIR",
                        help="output folder (default: study-results/NAME, -quick appended for --quick)")
