@@ -48,7 +48,8 @@ def touch_candidates(problem, spots: int = 24, noise: float = 1e-4) -> RefindSet
     axes = np.zeros((idx.size, 3, 3))
     axes[np.arange(idx.size), 0, np.arange(idx.size) % 3] = 1.0
     return RefindSet(tuple(f"T{j + 1}" for j in range(idx.size)), problem.feature[idx],
-                     problem.arclength[idx], problem.p_wobj[idx], axes, np.ones(idx.size, dtype=np.int64), np.full(idx.size, noise))
+                     problem.arclength[idx], problem.p_wobj[idx], axes, np.ones(idx.size, dtype=np.int64),
+                     np.full(idx.size, noise))
 
 
 def subset(rs: RefindSet, idx: np.ndarray) -> RefindSet:
