@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -43,6 +45,10 @@ def test_a_failed_refind_is_flagged_and_costs_its_information(job_runs):
     assert est.status[5] == "failed" and "x" in est.unobservable
     assert np.sqrt(est.T_cov[0, 0]) > 0.8 * st.placement_sigma[0]  # x from the fixture prior
     assert all(r.sigma >= 0 for t in tables.values() for r in t.rows)
+    # the same with a station that stops on unseen DOFs: no corrections, the reason named
+    stop, refused = job.refind(replace(st, on_unobservable="stop"), shape, z)
+    assert stop.stopped and "cannot see" in stop.reason and "x" in stop.reason
+    assert all(r.status == "rejected" for t in refused.values() for r in t.rows)
 
 
 def test_run_line_prints_each_stations_tables(capsys):
