@@ -73,3 +73,17 @@ def test_plan_refind_finds_a_set_that_sees_every_dof(job_runs):
     worst = [c.worst_sigma["weld"] for c in counts]
     assert all(b <= a * 1.001 for a, b in zip(worst, worst[1:], strict=False))
     assert "re-finds see every pose DOF" in refind_report(job.line, st, counts, job.plan)
+
+
+def test_a_refused_measurement_is_not_carried():
+    """A measurement run refused by the consistency check (here: a threshold every run fails)
+    hands no shape down the line: every downstream table row is rejected, the reason named."""
+    from pathcorr.cell.model import EstimationConfig
+
+    line = load_line()
+    cell = replace(line.cell, estimation=EstimationConfig(consistency_p=0.999999, on_mismatch="refuse"))
+    job = LineJob(replace(line, cell=cell), seed=4)
+    run = job.run(full=False)
+    for st in run.stations:
+        assert "measurement run was refused" in st.refused
+        assert all(r.status == "rejected" for t in st.tables["refind"].values() for r in t.rows)

@@ -54,6 +54,9 @@ class StationRun:
     """Per method (:data:`METHODS`) the tables of the station's programs."""
     scores: dict[str, dict[str, ProgramScore]]
     """Per method and program the applied errors and predicted variances."""
+    refused: str = ""
+    """Why the station's re-found tables were refused as a whole ("" when they were not): the
+    measurement run was refused (model mismatch), so its shape is not carried."""
 
 
 @dataclass(frozen=True)
@@ -131,6 +134,10 @@ class LineJob:
             shape = carry_shape(result.estimate, line.accumulated_deformation(k), line.deformation_length)
             z = refind_values(line, st, world, rng)
             est, tables = self.refind(st, shape, z)
+            upstream = result.consistency is not None and result.consistency.action == "refuse"
+            why = f"the measurement run was refused ({result.consistency.message})" if upstream else ""
+            if upstream:
+                tables = refused(tables)
             needed = run_truth(cell, world).applications
             methods = {"refind": (tables, est), "carry": (result.tables, result.estimate)}
             for count in (counts or {}).get(st.name, ()):
@@ -144,7 +151,7 @@ class LineJob:
                 errors = applied_errors(cell, world, needed, tabs, rng)
                 scores[method] = _scores(self.plan, estimate, errors, st.programs)
                 all_tables[method] = {p: tabs[p] for p in st.programs}
-            runs.append(StationRun(st.name, est, z, all_tables, scores))
+            runs.append(StationRun(st.name, est, z, all_tables, scores, why))
         return LineRun(name, {p: result.tables[p] for p in first.programs},
                        _scores(self.plan, result.estimate, errors0, first.programs), tuple(runs))
 

@@ -59,6 +59,8 @@ def line_text(job: LineJob, run: LineRun, rows: bool = True) -> str:
                  est.detectable[j] * 1e3] for j, r in enumerate(st.refinds)]
         out.append(table(["re-find", "kind", "feature", "at [mm]", "robot", "status", "LOO norm",
                           "flagged beyond [mm]"], refs))
+        if st_run.refused:
+            out.append(f"  refused: {st_run.refused}: every row rejected")
         if est.unobservable:
             how = "the station stops: no corrections" if est.stopped else "taken from the fixture prior"
             out.append(f"  unobservable: {', '.join(est.unobservable)} ({est.reason}; {how})")
