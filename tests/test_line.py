@@ -63,7 +63,8 @@ def test_carried_columns_equal_the_dense_covariance(measured):
     cols = np.array([0, 7, 16, 29])
     got = shape.columns(cols)
     for b_i, b in enumerate(cols):
-        ref = np.stack([full[6 + 6 * k:12 + 6 * k, 6 + 6 * b:12 + 6 * b] for k in range(est.problem.n_points)])
+        ref = np.stack([full[6 + 6 * k:12 + 6 * k, 6 + 6 * b:12 + 6 * b]
+                        for k in range(est.problem.n_points)])
         assert np.abs(got[:, b_i] - ref).max() < 1e-4 * np.abs(ref).max()
     q = shape.points(est.problem.feature, est.problem.arclength)
     both = shape.cross(q, q)
@@ -148,3 +149,26 @@ def test_failed_and_outlying_refinds_are_flagged(measured):
     assert [s for s in st.status if s != "ok"] == ["failed", "outlier"]
     assert np.all(np.abs(st.theta - truth) < 4 * np.sqrt(np.diag(st.T_cov)))
     assert np.isnan(st.predictive_norm[[2, 5]]).all() and np.all(st.detectable[[0, 1, 3]] < 4e-3)
+
+
+def test_every_refind_failed_leaves_the_fixture_prior(measured):
+    est, _ = measured
+    shape = carry_shape(est, np.zeros(6), 0.1)
+    rs = _refinds(est, np.array([0, 12]), [np.eye(3)[:1], np.eye(3)[2:3]])
+    sigma = np.array([1e-3] * 3 + [3e-3] * 3)
+    st = estimate_station(shape, rs, np.full((2, 3), np.nan), sigma)
+    assert st.status == ("failed", "failed") and st.unobservable == ("x", "y", "z", "rx", "ry", "rz")
+    assert np.allclose(st.T_cov, np.diag(sigma**2)) and np.allclose(st.theta, 0.0)
+    # the corrections fall back to the carried shape with the whole fixture uncertainty
+    assert np.all(np.sqrt(st.cov[:, 0, 0]) >= 0.99 * sigma[0])
+
+
+def test_line_file_names_its_cell_by_path(tmp_path):
+    from pathcorr.cell.loader import default_cell_path
+
+    text = default_line_path().read_text().replace('cell = "default"', f'cell = "{default_cell_path()}"')
+    (tmp_path / "l.toml").write_text(text)
+    assert load_line(tmp_path / "l.toml").cell.name == "biw-side-panel"
+    (tmp_path / "m.toml").write_text(text.replace(str(default_cell_path()), "nowhere.toml"))
+    with pytest.raises(CellError, match=r"m.toml: line.cell: expected a cell file"):
+        load_line(tmp_path / "m.toml")
