@@ -52,6 +52,8 @@ def run(args: argparse.Namespace) -> int:
     from pathcorr.simulation.job_report import outcomes, run_json
     from planner.outcome import STOP_EXIT
 
+    if getattr(args, "line", None) is not None:
+        return run_line(args)
     cell = load_cell(args.cell)
     if args.json:
         check_file(args.json, "--json")
@@ -95,6 +97,23 @@ def _print_run(result, fmt: str) -> None:
 
     with table_format(fmt):
         print(point_table(result) if fmt == "csv" else run_text(result))
+
+
+def run_line(args: argparse.Namespace) -> int:
+    """``pathcorr run --line``: one work object down a simulated line, each station's tables."""
+    from pathcorr.line.loader import load_line
+    from pathcorr.simulation.line_job import LineJob
+    from pathcorr.simulation.line_report import line_text
+
+    if args.cell or args.json or args.motion != "flyby":
+        print("pathcorr: run --line takes the cell from the line file and writes no JSON "
+              "(--cell, --json, --motion are for a single cell)", file=sys.stderr)
+        return 1
+    line = load_line(None if args.line == "default" else args.line)
+    job = LineJob(line, seed=args.seed)
+    print(line_text(job, job.run()))
+    print("\nnot archived: a line's work objects have no archive record yet (docs/lines.md)")
+    return 0
 
 
 DEFAULT_ARCHIVE_DIR = "pathcorr-archive"
@@ -303,6 +322,27 @@ def robot_sim(args: argparse.Namespace) -> int:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(report_json(report), fh, indent=1)
         print(f"\nwrote {args.json}")
+    return 0
+
+
+def plan_refind(args: argparse.Namespace) -> int:
+    """``pathcorr plan refind``: a station's re-finds planned on one simulated measurement."""
+    from pathcorr.errors import PlanningError
+    from pathcorr.line.loader import load_line
+    from pathcorr.simulation.line_job import LineJob
+    from planner.points.refind import plan_station, refind_report
+
+    line = load_line(args.line)
+    station = line.station(args.station)
+    if station.measures:
+        raise PlanningError(f"station {station.name!r} is the measurement station: it needs no re-finds; "
+                            f"downstream: {', '.join(s.name for s in line.downstream)}")
+    if args.count < 1:
+        raise PlanningError(f"--count must be >= 1, got {args.count}")
+    job = LineJob(line, seed=args.seed)
+    run = job.run(full=False)
+    shape = next(s for s in run.stations if s.station == station.name).estimate.shape
+    print(refind_report(line, station, plan_station(line, station, shape, job.plan, args.count), job.plan))
     return 0
 
 

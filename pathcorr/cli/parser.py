@@ -79,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="also write the run's page DIR/run.html (self-contained HTML, docs/report.md)")
     run.add_argument("--format", choices=("text", "markdown", "csv"), default="text",
                      help="the report's tables as text (default) or Markdown; csv: the per-point table only")
+    run.add_argument("--line", nargs="?", const="default", default=None, metavar="LINE.toml",
+                     help="run a line instead (default: the embedded default line): measure once, "
+                          "re-find at each station, print each station's tables (docs/lines.md)")
     _archive_options(run, "archive the cell, the training and the run")
     run.set_defaults(func=commands.run)
     runs = sub.add_parser("runs", help="list or show the runs of an archive").add_subparsers(
@@ -188,9 +191,16 @@ def build_parser() -> argparse.ArgumentParser:
     points.add_argument("--write", default=None, metavar="CELL.toml",
                         help="also write the cell with the planned correction points")
     points.set_defaults(func=commands.plan_points)
+    refind = plan.add_parser("refind", help="choose a line station's re-finds: how many, where, in which "
+                             "directions, and the accuracy each count gives (docs/lines.md)")
+    refind.add_argument("--line", default=None, help="line file (default: the embedded default line)")
+    refind.add_argument("--station", required=True, help="a downstream station of the line")
+    refind.add_argument("--count", type=int, default=8, help="re-finds to plan at most (default 8)")
+    refind.add_argument("--seed", type=SEED, default=None, help="seed of the simulated measurement run")
+    refind.set_defaults(func=commands.plan_refind)
     study = sub.add_parser("study", help="run a planning study: tables, a figure and its answer "
-                                         "(density, compensation, robots, estimators)")
-    study.add_argument("name", metavar="NAME", help="density, compensation, robots or estimators")
+                                         "(density, compensation, robots, estimators, line)")
+    study.add_argument("name", metavar="NAME", help="density, compensation, robots, estimators or line")
     study.add_argument("--quick", action="store_true", help="a small version (seconds; the tests run it)")
     study.add_argument("--out", default=None, metavar="DIR",
                        help="output folder (default: study-results/NAME, -quick appended for --quick)")
