@@ -1,6 +1,6 @@
 """The any-cell Monte-Carlo: acceptance statistics over the shipped cells and random cells.
 
-``python -m studies.anycell [--runs M] [--generated N] [--generated-runs K] [--seed S]``
+``python -m studies.anycell [--runs M] [--generated N] [--generated-runs K] [--seed S] [--located]``
 prints one row per cell (:func:`pathcorr.simulation.calibration.calibrate`): the pooled
 observed / predicted RMS of the joint estimate at the correction points, the worst feature
 kind, per application program the applied 3-D error against its predicted 3-D 1-sigma and
@@ -8,7 +8,8 @@ the fraction of applied rows beyond 3 sigma, then every failure (cell, run, poin
 ``--cli-seeds N`` instead runs ``pathcorr run`` on the shipped cells for seeds 1..N and
 prints each run's exit code and flagged points. Acceptance (issue 15): ratio in
 [0.85, 1.15], per kind in [0.8, 1.25], per program in [0.8, 1.25], at most 1 % of applied
-rows beyond 3 sigma.
+rows beyond 3 sigma. ``--located`` measures every work object by the pre-locating design
+(:func:`pathcorr.simulation.controller.measure_located`) instead of one run at the taught poses.
 """
 
 from __future__ import annotations
@@ -121,6 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--generated-runs", type=int, default=6, help="work objects per random cell")
     parser.add_argument("--seed", type=int, default=20261217)
     parser.add_argument("--cells", nargs="*", default=list(SHIPPED), help="shipped cells (file stems)")
+    parser.add_argument("--located", action="store_true",
+                        help="measure each work object by the pre-locating design (two runs)")
     parser.add_argument(
         "--cli-seeds",
         type=int,
@@ -134,12 +137,14 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     rows, failures = [], []
     results = [
-        (name, calibrate(load_cell(CELLS_DIR / f"{name}.toml"), args.runs, seed=args.seed))
+        (name, calibrate(load_cell(CELLS_DIR / f"{name}.toml"), args.runs, seed=args.seed,
+                         located=args.located))
         for name in args.cells
     ]
     for k in range(args.generated):
         cell = random_cell(np.random.default_rng([args.seed, k]))
-        results.append((f"random {k}", calibrate(cell, args.generated_runs, seed=args.seed + k)))
+        results.append((f"random {k}", calibrate(cell, args.generated_runs, seed=args.seed + k,
+                                                   located=args.located)))
     for label, c in results:
         rows.append(row(label, c))
         failures.extend(f"{label} ({c.cell}): {f}" for f in c.failures)

@@ -29,7 +29,7 @@ import numpy as np
 
 from pathcorr.cell.model import Cell
 from pathcorr.simulation.apply import applied_errors
-from pathcorr.simulation.controller import measure, train_station
+from pathcorr.simulation.controller import measure, measure_located, train_station
 from pathcorr.simulation.montecarlo import to_training, trained_variance
 from pathcorr.simulation.runs import run_truth
 from pathcorr.simulation.sensor_source import SimulatedSensor
@@ -100,8 +100,12 @@ def _program_rows(plan, estimate, err: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return np.stack([np.sum(err**2, axis=1), np.trace(C, axis1=1, axis2=2), d2], axis=1), applied
 
 
-def calibrate(cell: Cell, runs: int, seed: int = 0) -> CellCalibration:
-    """Train ``cell`` once, run ``runs`` work objects, and score the predicted sigmas."""
+def calibrate(cell: Cell, runs: int, seed: int = 0, located: bool = False) -> CellCalibration:
+    """Train ``cell`` once, run ``runs`` work objects, and score the predicted sigmas.
+
+    ``located``: each work object is measured by the pre-locating design
+    (:func:`pathcorr.simulation.controller.measure_located`: a first run finds the pose, the
+    scored run measures at the located poses)."""
     failures: list[str] = []
     n = len(cell.measurement.points)
     try:
@@ -128,7 +132,7 @@ def calibrate(cell: Cell, runs: int, seed: int = 0) -> CellCalibration:
                 robots = draw_robots(cell, rng)
                 robots[meas_robot] = sensor.truth.robots[meas_robot]
                 sensor.truth = draw_truth(cell, sensor.rng, robots=robots)
-            result = measure(station, sensor, f"wo-{r}")
+            result = (measure_located if located else measure)(station, sensor, f"wo-{r}")
             truth = run_truth(cell, sensor.truth)
             joint = to_training(cell, result.estimate.corrections) - truth.trained
             sq.append(np.sum(joint[:, :3] ** 2, axis=1))

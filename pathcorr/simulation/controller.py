@@ -9,11 +9,14 @@ A point the robot cannot reach, or whose training fails, fails alone
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from pathcorr.cell.model import Cell
 from pathcorr.correction.pipeline import RunResult
 from pathcorr.correction.station import Station
 from pathcorr.correction.training import training_offsets
 from pathcorr.errors import KinematicsError, TrainingError
+from pathcorr.simulation.runs import plan_measurement
 from pathcorr.simulation.sensor_source import SimulatedSensor
 
 
@@ -47,3 +50,22 @@ def measure(station: Station, sensor: SimulatedSensor, workobject: str) -> RunRe
         else:
             station.measure_point(i, T, trigger=i + 1, configuration=sensor.plan.configurations[i])
     return station.run_end()
+
+
+def measure_located(station: Station, sensor: SimulatedSensor, workobject: str) -> RunResult:
+    """The pre-locating design: a first run as :func:`measure`, then the run that counts with
+    every correction point's pose moved by the first run's work-object pose correction
+    (``T @ T_wobj_tcp``, as a robot shifts its program's frame), so that the features stand
+    near their trained relation to the sensor even where the placement moved them out of the
+    view of the taught poses. Eq. 8's ``P (x - x0)`` carries the shift: the robot reports where
+    it was. Returns the second run's result (the first is kept in the station's runs too)."""
+    located = measure(station, sensor, f"{workobject}/locate").estimate.T
+    cell = sensor.cell
+    points = tuple(replace(p, T_wobj_tcp=located @ p.T_wobj_tcp) for p in cell.measurement.points)
+    shifted = replace(cell, measurement=replace(cell.measurement, points=points))
+    nominal_plan = sensor.plan
+    sensor.plan = plan_measurement(shifted)
+    try:
+        return measure(station, sensor, workobject)
+    finally:
+        sensor.plan = nominal_plan
