@@ -1,8 +1,9 @@
 """Batch recomputation of a small archive (three simulated jobs of the default cell) on dask.
 
-Truths: the archive's own corrections (unchanged training and settings reproduce them bit
-for bit), one worker against two (identical results), the source archive left untouched,
-and a run whose chunk was corrupted on disk.
+Truths: the archive's own corrections (unchanged training and settings reproduce them, to
+1e-9 m with the shared factorisation of the joint estimate; eq. 7/8 bit for bit), one worker
+against two (identical results), the source archive left untouched, and a run whose chunk was
+corrupted on disk.
 """
 
 from __future__ import annotations
@@ -85,16 +86,23 @@ def _timeless(attrs: dict) -> dict:
 def test_unchanged_training_and_settings_reproduce_the_archive(archive, clusters):
     report = recompute(str(archive), clusters[2], batch=1)
     assert [line.run_id for line in report.lines] == ["r1", "r2", "r3"] and not report.failed
-    for line in report.lines:
+    for line in report.lines:  # the shared factorisation: equal to the run's own solve to 1e-9 m
         assert {p.part for p in line.parts} == {"eq8", "joint", "weld", "clean", "inspect"}
-        assert all(p.max_translation == 0.0 and p.max_rotation == 0.0 and p.changed == 0 for p in line.parts)
+        assert all(p.max_translation < 1e-9 and p.max_rotation < 1e-9 and p.changed == 0 for p in line.parts)
+        assert next(p for p in line.parts if p.part == "eq8").max_translation == 0.0
     source = open_archive(archive)
     for run_id, new in _results(archive, OWN).items():
         run = read_run(source, run_id, profiles=False)
         old = run.results[PIPELINE]
         assert set(new.arrays) == set(OUTCOME_ARRAYS) | {"eq7", "eq8"}
         for name in OUTCOME_ARRAYS:
-            assert np.array_equal(new.arrays[name], old.arrays[name], equal_nan=True), (run_id, name)
+            a, b = new.arrays[name], old.arrays[name]
+            if a.dtype.kind == "f":  # to 1e-9 of the array's largest value (m, rad, their squares)
+                scale = np.nanmax(np.abs(b), initial=0.0)
+                assert np.array_equal(np.isnan(a), np.isnan(b)), (run_id, name)
+                assert np.nanmax(np.abs(a - b), initial=0.0) <= 1e-9 * scale, (run_id, name)
+            else:
+                assert np.array_equal(a, b), (run_id, name)
         assert np.array_equal(new.arrays["eq8"], run.corrections.eq8, equal_nan=True)
         assert np.array_equal(new.arrays["eq7"], run.corrections.eq7, equal_nan=True)
         assert _timeless(new.attrs)["tables"] == _timeless(old.attrs)["tables"]

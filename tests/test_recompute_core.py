@@ -133,7 +133,7 @@ def test_archived_training_keeps_value_sigma_and_refits_J_exactly(job, tmp_path)
 
 def test_recompute_run_is_the_pipeline_and_reproduces_the_station_run(job, context, plan):
     c = job.corrections
-    got = recompute_run(context, EstimationSettings(), c.features, c.robot_offset)
+    got = recompute_run(context, EstimationSettings(), c.features, c.robot_offset, shared=False)
     model = CorrectionModel.from_trainings(job.trainings)
     want = process_run(job.cell, model, context.cov, None, job.raw.T_wobj_tcp, 1, "b1",
                        distribute=lambda est: distribute(plan, est), features=c.features)
@@ -143,6 +143,17 @@ def test_recompute_run_is_the_pipeline_and_reproduces_the_station_run(job, conte
     _assert_estimates_equal(got.estimate, want.estimate)
     _assert_estimates_equal(got.estimate, job.run.estimate)
     _assert_tables_equal(got.tables, job.run.tables, timing=False)
+    # The shared factorisation (the default): the same run to round-off.
+    fast = recompute_run(context, EstimationSettings(), c.features, c.robot_offset)
+    assert fast.path == "shared" and got.path == "own"
+    assert _same(fast.corrections.eq8, got.corrections.eq8)
+    for name in ("theta", "corrections", "deviations"):
+        assert np.abs(getattr(fast.estimate, name) - getattr(got.estimate, name)).max() < 1e-9, name
+    assert np.abs(fast.estimate.cov - got.estimate.cov).max() < 1e-9 * np.abs(got.estimate.cov).max()
+    assert _same(fast.estimate.outlier, got.estimate.outlier)
+    for program, table in got.tables.items():
+        assert fast.tables[program].statuses == table.statuses
+        assert np.nanmax(np.abs(fast.tables[program].corrections - table.corrections), initial=0.0) < 1e-9
 
 
 def test_a_new_training_gives_the_correction_law_of_that_training(default_cell, job, plan):

@@ -36,6 +36,7 @@ from estimation import (
     estimate,
 )
 from estimation.consistency import Consistency
+from estimation.shared import SHARED, SharedCache, estimate_shared
 from pathcorr.archive.results import RECOMPUTED, Result, table_corrections
 from pathcorr.cell.model import Cell
 from pathcorr.cell.schema import Table
@@ -131,6 +132,8 @@ class Context:
     held: tuple[str, ...]
     prior: PriorCache = field(default_factory=PriorCache, repr=False)
     """The estimation's program-only graph, checked against every run's problem."""
+    shared: SharedCache = field(default_factory=SharedCache, repr=False)
+    """The estimation's factorisation shared by the runs of this training (:mod:`estimation.shared`)."""
 
 
 def segment_sizes(cell: Cell) -> tuple[int, ...]:
@@ -171,21 +174,33 @@ class Recomputed:
     estimate: Estimate
     tables: dict[str, CorrectionTable]
     consistency: Consistency | None = None
+    path: str = SHARED
+    """How the estimate was solved: on the shared factorisation, or why on its own."""
 
 
 def recompute_run(ctx: Context, settings: EstimationSettings, features: Features,
-                  robot_offset: np.ndarray) -> Recomputed:
+                  robot_offset: np.ndarray, shared: bool = True) -> Recomputed:
     """Eq. 7/8, the joint estimate (with ``settings``) and the tables of one run from its
     archived features and robot offsets ``x - x0`` (N, 6); the tables are planned without a
     previous run's (see :func:`hold`). The cell's consistency check and its ``on_mismatch``
-    apply as in production (:func:`pathcorr.correction.pipeline.checked`)."""
+    apply as in production (:func:`pathcorr.correction.pipeline.checked`).
+
+    The estimate is solved on the factorisation the context shares across runs
+    (:func:`estimation.shared.estimate_shared`): equal to :func:`estimation.estimate` of the run
+    to round-off (docs/recompute.md); ``shared=False`` solves it on its own.
+    """
     corrections = point_corrections(ctx.model, features, robot_offset, ctx.R_wobj_train)
     problem = estimation_problem(ctx.cell, corrections, ctx.cov)
     prior = ctx.prior(problem)
-    est, consistency = checked(ctx.cell, estimate(problem, settings, prior=prior), prior)
+    common = ctx.shared(problem, prior) if shared else None
+    if common is None:
+        est, path = estimate(problem, settings, prior=prior), "own"
+    else:
+        est, path = estimate_shared(problem, settings, common)
+    est, consistency = checked(ctx.cell, est, prior)
     tables = distribute(ctx.plan, est) if ctx.plan is not None else {}
     return Recomputed(corrections, est, refused(tables) if consistency.action == "refuse" else tables,
-                      consistency)
+                      consistency, path)
 
 
 def hold(table: CorrectionTable, last: CorrectionTable | None, check: HoldCheck) -> CorrectionTable:
