@@ -353,3 +353,54 @@ def test_losing_every_worker_mid_run_is_said_and_stops_with_the_count(archive, c
     assert losing.lost and len(said) == 1 and said[0].startswith("no dask worker left on the scheduler")
     report = recompute(str(archive), clusters[1])  # with a worker again: everything is done
     assert not report.failed and len(report.lines) == 3
+
+
+@pytest.mark.slow
+def test_real_dask_scheduler_and_worker_processes_on_loopback(base, tmp_path):
+    """``dask scheduler`` and two ``dask worker`` processes started as a user would, on
+    127.0.0.1; the recomputation through ``--scheduler`` writes what an in-process cluster
+    writes, bit for bit."""
+    import json as _json
+    import os
+    import subprocess
+    import sys
+    import time
+
+    one, two = tmp_path / "one.zarr", tmp_path / "two.zarr"
+    shutil.copytree(base, one)
+    shutil.copytree(base, two)
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    worker = [sys.executable, "-m", "distributed.cli.dask_worker"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(Path(__file__).parents[1]),
+                                                                     os.environ.get("PYTHONPATH")]))}
+    file = tmp_path / "scheduler.json"
+    started = [subprocess.Popen([*dask, "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                 "--scheduler-file", str(file)], env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 60
+        while not file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = _json.loads(file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        for name in ("w1", "w2"):
+            started.append(subprocess.Popen([*worker, address, "--host", "127.0.0.1", "--nthreads", "1",
+                                             "--no-dashboard", "--name", name], env=env,
+                                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        assert main(["recompute", str(one), "--scheduler", address, "--wait", "60"]) == 0
+        with Client(address, timeout="10s") as client:
+            assert len(client.scheduler_info()["workers"]) == 2
+    finally:
+        for process in started:
+            process.terminate()
+        for process in started:
+            process.wait(timeout=30)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster, Client(cluster, set_as_default=False) as client:
+        recompute(str(two), client)
+    a, b = _results(one, OWN), _results(two, OWN)
+    assert set(a) == set(b) == {"r1", "r2", "r3"}
+    for run_id in a:
+        assert set(a[run_id].arrays) == set(b[run_id].arrays)
+        for k in a[run_id].arrays:
+            assert np.array_equal(a[run_id].arrays[k], b[run_id].arrays[k], equal_nan=True), (run_id, k)
