@@ -33,6 +33,9 @@ from .marginals import JointBlocks
 MAX_CONDITION = 1e8
 """Largest condition number of ``F`` accepted: the update's round-off stays below ~1e-8
 relative of the run's own solve."""
+SURE_CONDITION = 1e4
+"""Up to this value of the Cholesky factor's squared diagonal ratio (a lower bound of
+``cond(F)``) ``F`` is taken as well conditioned; beyond it its eigenvalues are computed."""
 
 
 @numba.njit(cache=True)
@@ -76,16 +79,40 @@ def point_columns(blocks: SquareRootBlocks, position: int, A_T: np.ndarray,
 
 
 @numba.njit(cache=True)
+def _cholesky(F: np.ndarray, L: np.ndarray) -> bool:
+    """``F = L L^T`` (lower ``L``, written in place); False if ``F`` is not positive definite
+    (LAPACK's call costs more than the arithmetic at this size)."""
+    r = F.shape[0]
+    for j in range(r):
+        acc = F[j, j]
+        for m in range(j):
+            acc -= L[j, m] * L[j, m]
+        if not acc > 0.0:
+            return False
+        L[j, j] = np.sqrt(acc)
+        for i in range(j + 1, r):
+            acc = F[i, j]
+            for m in range(j):
+                acc -= L[i, m] * L[j, m]
+            L[i, j] = acc / L[j, j]
+    return True
+
+
+@numba.njit(cache=True)
 def _lower_solve(L: np.ndarray, Z: np.ndarray, Y: np.ndarray) -> None:
     """``Y = L^-1 Z`` for lower-triangular ``L`` (r, r), ``Z`` (r, c): forward substitution
     (a BLAS call of this size costs more than the arithmetic on a busy machine)."""
-    r = L.shape[0]
-    for j in range(Z.shape[1]):
-        for i in range(r):
-            acc = Z[i, j]
-            for m in range(i):
-                acc -= L[i, m] * Y[m, j]
-            Y[i, j] = acc / L[i, i]
+    r, c = Z.shape
+    for i in range(r):
+        for j in range(c):
+            Y[i, j] = Z[i, j]
+        for m in range(i):
+            f = L[i, m]
+            for j in range(c):
+                Y[i, j] -= f * Y[m, j]
+        f = 1.0 / L[i, i]
+        for j in range(c):
+            Y[i, j] *= f
 
 
 @dataclass(frozen=True)
@@ -112,14 +139,20 @@ def update(columns: list[PointColumns], weights: np.ndarray) -> Update | None:
     scale = np.concatenate([np.full(c.A_T.shape[0], 1.0 / (1.0 - w))
                             for c, w in zip(columns, weights, strict=True)])
     F = np.diag(scale) - 0.5 * (UtZ + UtZ.T)
-    eig = np.linalg.eigvalsh(F)
-    if eig[0] <= 0.0 or eig[-1] > MAX_CONDITION * eig[0]:
+    L = np.zeros_like(F)
+    if not _cholesky(F, L):
         return None
-    L = np.linalg.cholesky(F)
+    diagonal = np.diag(L)
+    condition = float((diagonal.max() / diagonal.min()) ** 2)  # a lower bound of cond(F)
+    if condition > SURE_CONDITION:  # the bound is not enough: the eigenvalues decide
+        eig = np.linalg.eigvalsh(F)
+        condition = float(eig[-1] / eig[0]) if eig[0] > 0.0 else np.inf
+        if condition > MAX_CONDITION:
+            return None
     # Y = Z L^-T: solve L Y^T = Z^T, columns first.
     Y = np.empty_like(Z)
     _lower_solve(L, Z.reshape(Z.shape[0], -1), Y.reshape(Z.shape[0], -1))
-    return Update(Z=Z, Y=Y, L=L, condition=float(eig[-1] / eig[0]))
+    return Update(Z=Z, Y=Y, L=L, condition=condition)
 
 
 def solve(blocks: SquareRootBlocks, change: Update | None, v: np.ndarray) -> np.ndarray:
@@ -133,9 +166,11 @@ def solve(blocks: SquareRootBlocks, change: Update | None, v: np.ndarray) -> np.
 
 @numba.njit(cache=True)
 def _add_blocks(Y: np.ndarray, order: np.ndarray, next_point: np.ndarray, B: np.ndarray,
-                T: np.ndarray, dd: np.ndarray, dT: np.ndarray, d_next: np.ndarray, cov: np.ndarray) -> None:
-    """Add ``Y_a Y_b^T`` to every block (in place): ``Y`` (r, N + 1, 6) in chain positions,
-    the blocks in point order (``order[k]`` the point at position k)."""
+                T: np.ndarray, dd: np.ndarray, dT: np.ndarray, d_next: np.ndarray, cov: np.ndarray,
+                joint: bool) -> None:
+    """Add ``Y_a Y_b^T`` to every block (in place; the joint blocks only if ``joint``): ``Y``
+    (r, N + 1, 6) in chain positions, the blocks in point order (``order[k]`` the point at
+    position k)."""
     r, n = Y.shape[0], order.size
     Yy = np.empty((6, r))
     for i in range(6):
@@ -154,6 +189,16 @@ def _add_blocks(Y: np.ndarray, order: np.ndarray, next_point: np.ndarray, B: np.
                     for m in range(3):
                         v += B[p, i, m] * Y[c, n, 3 + m]
                 Yy[i, c] = v
+        if not joint:
+            for i in range(6):
+                for j in range(i, 6):
+                    a_y = 0.0
+                    for c in range(r):
+                        a_y += Yy[i, c] * Yy[j, c]
+                    cov[p, i, j] += a_y
+                    if j > i:
+                        cov[p, j, i] += a_y
+            continue
         for i in range(6):
             for j in range(6):
                 a_dd = 0.0
@@ -174,16 +219,20 @@ def _add_blocks(Y: np.ndarray, order: np.ndarray, next_point: np.ndarray, B: np.
 
 
 def covariances(joint: JointBlocks, cov: np.ndarray, change: Update | None, order: np.ndarray,
-                next_point: np.ndarray, B: np.ndarray) -> tuple[JointBlocks, np.ndarray]:
+                next_point: np.ndarray, B: np.ndarray,
+                blocks: bool = True) -> tuple[JointBlocks | None, np.ndarray]:
     """The joint blocks and correction covariances (problem's point order) of ``H`` from those
-    of ``H0`` (``joint``, ``cov``): each block plus ``Y_a Y_b^T`` (numba, one pass).
+    of ``H0`` (``joint``, ``cov``): each block plus ``Y_a Y_b^T`` (numba, one pass); without
+    ``blocks`` only the correction covariances (the joint blocks returned are None).
 
     ``order``, ``next_point`` as in :class:`estimation.prior.Chain` (the next point on a
     feature is at the next chain position); ``B`` (N, 3, 3) the upper-right block of each
     point's pose-correction Jacobian at ``theta = 0``.
     """
     if change is None:
-        return joint, cov
-    out = [joint.T.copy(), joint.dd.copy(), joint.dT.copy(), joint.d_next.copy(), cov.copy()]
-    _add_blocks(change.Y, order, next_point, np.ascontiguousarray(B), *out)
-    return JointBlocks(T=out[0], dd=out[1], dT=out[2], d_next=out[3]), out[4]
+        return (joint if blocks else None), cov
+    out = [joint.T.copy(), joint.dd.copy(), joint.dT.copy(), joint.d_next.copy()] if blocks else \
+        [np.empty((6, 6)), np.empty((0, 6, 6)), np.empty((0, 6, 6)), np.empty((0, 6, 6))]
+    out.append(cov.copy())
+    _add_blocks(change.Y, order, next_point, np.ascontiguousarray(B), *out, blocks)
+    return (JointBlocks(T=out[0], dd=out[1], dT=out[2], d_next=out[3]) if blocks else None), out[4]

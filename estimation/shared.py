@@ -175,11 +175,13 @@ class _Run:
         x = self.solve(_gradient(lin, self.position, self.n))
         return x[self.n], x[:self.n][self.chain.position]
 
-    def covariances(self) -> tuple[JointBlocks, np.ndarray]:
-        if self.marginals is None:
+    def covariances(self, blocks: bool = True) -> tuple[JointBlocks | None, np.ndarray]:
+        """The run's marginals (:func:`estimation.lowrank.covariances`), the correction
+        covariances alone without ``blocks`` (what the iteration's predictive norms need)."""
+        if self.marginals is None or (blocks and self.marginals[0] is None):
             s, c = self.shared, self.chain
             self.marginals = lowrank.covariances(s.joint, s.cov, self.change, c.order, c.next_point,
-                                                 s.prior.nominal.C[:, :3, 3:])
+                                                 s.prior.nominal.C[:, :3, 3:], blocks)
         return self.marginals
 
 
@@ -210,7 +212,7 @@ def estimate_shared(problem: EstimationProblem, settings: EstimationSettings | N
         at = evaluate(meas, pose, theta, deviations, problem.p_wobj)
         corrections, residual, mismatch = at.corrections, at.residual, at.mismatch
         if robust:
-            norm = predictive_norm(meas, residual, weights, run.covariances()[1])
+            norm = predictive_norm(meas, residual, weights, run.covariances(blocks=False)[1])
         next_step = np.inf if previous is None else (
             2.0 * np.linalg.norm(theta[3:] - pose.theta[3:]) * np.abs(residual - previous).max(initial=0.0))
         consistent = mismatch < tol or next_step < tol
