@@ -74,6 +74,8 @@ SERIES = (("count = 20\n", "count = 95\n"), ("count = 16\n", "count = 76\n"),
           ('count = 6\nprefix = "B"', 'count = 29\nprefix = "B"'))
 """The default cell's measurement series stretched to 95 + 76 + 29 = 200 correction points."""
 START = datetime(2026, 5, 1, 6, 0, tzinfo=UTC)
+REPRODUCED = 1e-9
+"""m and rad: a recomputation with unchanged training and settings reproduces the archive to this."""
 WARM_UP = 16
 
 
@@ -137,7 +139,7 @@ def archive_read(root: Path, run_ids: list[str], batch: int = 8) -> None:
         read_each(archive, [f"runs/{r}/results/{PIPELINE}" for r in ids], names=OLD_ARRAYS)
 
 
-def compute_only(root: Path, run_ids: list[str]) -> tuple[float, float, float, float]:
+def compute_only(root: Path, run_ids: list[str], shared: bool = True) -> tuple[float, float, float, float]:
     """:func:`pathcorr.recompute.core.recompute_run` of every run in this process, the data read
     beforehand: the compute ceiling of one worker. Returns the wall seconds, the seconds
     spent in the joint estimate (GTSAM) and in the planner, summed over the runs, and the
@@ -152,7 +154,7 @@ def compute_only(root: Path, run_ids: list[str]) -> tuple[float, float, float, f
         a = node.arrays
         return recompute_run(ctx, settings.estimation,
                              Features(a["features"], a["ok"], tuple(node.attrs["reason"]), a["rms"]),
-                             a["robot_offset"])
+                             a["robot_offset"], shared=shared)
 
     estimating = planning = 0.0
     start = time.perf_counter()
@@ -191,8 +193,18 @@ def different_results(a: Path, b: Path, run_ids: list[str], name: str, batch: in
     return differ
 
 
+_STEAL = [0, 0]
+"""Steal and total CPU ticks at the last :func:`load`."""
+
+
 def load() -> str:
-    return "/".join(f"{x:.2f}" for x in os.getloadavg())
+    """The load averages and the share of CPU time stolen by the hypervisor since the last call."""
+    with open("/proc/stat", encoding="ascii") as f:
+        ticks = [int(x) for x in f.readline().split()[1:]]
+    steal, total = ticks[7] if len(ticks) > 7 else 0, sum(ticks)
+    share = 100.0 * (steal - _STEAL[0]) / max(total - _STEAL[1], 1)
+    _STEAL[:] = [steal, total]
+    return "/".join(f"{x:.2f}" for x in os.getloadavg()) + f" steal {share:.0f}%"
 
 
 def main() -> None:
@@ -220,8 +232,15 @@ def main() -> None:
         rows.append([name, n, f"{wall:.2f}", f"{n / wall:.1f}", "-", "-", "-", "-", "-", "-",
                      f"{before} -> {load()}"])
     before = load()
+    own_wall, own_estimating, _, _ = compute_only(source, run_ids, shared=False)
+    rows.append(["compute only, each run's own factorisation", n, f"{own_wall:.2f}", f"{n / own_wall:.1f}",
+                 f"{n / own_wall:.1f}", "-", f"{own_wall:.1f}", "-", "-", "-", f"{before} -> {load()}"])
+    before = load()
     wall, estimating, planning, native = compute_only(source, run_ids)
     rates["compute"] = n / wall
+    notes.append(f"joint estimate per run: {1e3 * own_estimating / n:.1f} ms with each run's own GTSAM "
+                 f"factorisation, {1e3 * estimating / n:.1f} ms on the training's shared one "
+                 f"({own_estimating / estimating:.2f}x; python -m benchmarks.shared_estimate for repeats)")
     rows.append(["compute only (no I/O, no dask)", n, f"{wall:.2f}", f"{n / wall:.1f}", f"{n / wall:.1f}",
                  "-", f"{wall:.1f}", "-", "-", "-", f"{before} -> {load()}"])
     notes.append(f"compute per run (one process, data in memory): {1e3 * wall / n:.1f} ms, of which the "
@@ -245,12 +264,15 @@ def main() -> None:
                 raise SystemExit(f"{len(report.failed)} runs failed, e.g. {report.failed[0]}")
             moved = [(p.max_translation, p.max_rotation, p.part, line.run_id) for line in report.lines
                      for p in line.parts if not p.max_translation == p.max_rotation == p.changed == 0]
+            beyond = {line.run_id for line in report.lines for p in line.parts
+                      if p.changed or not (p.max_translation <= REPRODUCED and p.max_rotation <= REPRODUCED)}
             label = f"{workers} worker{'s' * (workers > 1)}"
-            notes.append(f"{label}: {n - len({m[3] for m in moved})} of {n} runs reproduced the archived "
-                         "eq. 8, estimate and tables exactly (unchanged training and settings)"
-                         + (f"; the others: largest change {max(moved)[0]:.1e} m ({max(moved)[2]} of "
-                            f"{max(moved)[3]}), {max(m[1] for m in moved):.1e} rad, in the parts "
-                            f"{sorted({m[2] for m in moved})}" if moved else ""))
+            notes.append(f"{label}: {n - len(beyond)} of {n} runs reproduced the archived eq. 8, estimate "
+                         f"and tables to {REPRODUCED:.0e} m / rad with no status changed (unchanged training "
+                         f"and settings; the estimate on the shared factorisation), "
+                         f"{n - len({m[3] for m in moved})} of them bit for bit"
+                         + (f"; largest change {max(moved)[0]:.1e} m ({max(moved)[2]} of "
+                            f"{max(moved)[3]}), {max(m[1] for m in moved):.1e} rad" if moved else ""))
             t = report.timings
             rates[workers] = n / report.wall
             rows.append([f"recompute, {workers} worker{'s' * (workers > 1)}", n, f"{report.wall:.2f}",

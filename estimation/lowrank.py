@@ -16,8 +16,9 @@ two (6, r) blocks of ``Y``. ``Z`` is computed once per point and shared factoris
 not depend on the run or the weight), by block substitution on the Bayes net (numba).
 
 Conditioning: a point whose own measurement pins it has hat values near 1 and, when it
-drops out, ``F`` near singular; :data:`MAX_CONDITION` bounds the amplification of round-off
-(beyond it the caller solves the run on its own, :mod:`estimation.shared`).
+drops out, ``F = I - U^T Z`` is small, formed by cancellation; :data:`MAX_CONDITION` bounds
+the amplification of that round-off (beyond it the caller solves the run on its own,
+:mod:`estimation.shared`).
 """
 
 from __future__ import annotations
@@ -31,11 +32,10 @@ from .bayes_net import SquareRootBlocks, _information_solve
 from .marginals import JointBlocks
 
 MAX_CONDITION = 1e8
-"""Largest condition number of ``F`` accepted: the update's round-off stays below ~1e-8
-relative of the run's own solve."""
-SURE_CONDITION = 1e4
-"""Up to this value of the Cholesky factor's squared diagonal ratio (a lower bound of
-``cond(F)``) ``F`` is taken as well conditioned; beyond it its eigenvalues are computed."""
+"""Largest amplification of round-off accepted in the capacitance ``F``,
+``max(1 / (1 - w)) |F^-1|`` bounded from above by ``|L^-1|_F^2``: the update then stays
+within ~1e-8 relative of the run's own solve (a point measured 1e5 times more precisely than
+its priors, dropping out, needs ~1e10: that run is solved on its own)."""
 
 
 @numba.njit(cache=True)
@@ -99,6 +99,22 @@ def _cholesky(F: np.ndarray, L: np.ndarray) -> bool:
 
 
 @numba.njit(cache=True)
+def _inverse_norm2(L: np.ndarray) -> float:
+    """``|L^-1|_F^2`` of a lower-triangular ``L`` (r, r), by forward substitution."""
+    r = L.shape[0]
+    x = np.empty(r)
+    total = 0.0
+    for j in range(r):
+        for i in range(r):
+            acc = 1.0 if i == j else 0.0
+            for m in range(j, i):
+                acc -= L[i, m] * x[m]
+            x[i] = acc / L[i, i] if i >= j else 0.0
+            total += x[i] * x[i]
+    return total
+
+
+@numba.njit(cache=True)
 def _lower_solve(L: np.ndarray, Z: np.ndarray, Y: np.ndarray) -> None:
     """``Y = L^-1 Z`` for lower-triangular ``L`` (r, r), ``Z`` (r, c): forward substitution
     (a BLAS call of this size costs more than the arithmetic on a busy machine)."""
@@ -119,7 +135,8 @@ def _lower_solve(L: np.ndarray, Z: np.ndarray, Y: np.ndarray) -> None:
 class Update:
     """``H0 + U D U^T`` of a set of points and weights, ready to solve and to give covariances.
 
-    ``Z`` (r, N + 1, 6) and ``Y = Z L^-T`` (r, N + 1, 6); ``L`` (r, r) the Cholesky factor of ``F``.
+    ``Z`` (r, N + 1, 6) and ``Y = Z L^-T`` (r, N + 1, 6); ``L`` (r, r) the Cholesky factor of ``F``;
+    ``condition`` the bound of the round-off amplification (:data:`MAX_CONDITION`).
     """
 
     Z: np.ndarray
@@ -130,7 +147,7 @@ class Update:
 
 def update(columns: list[PointColumns], weights: np.ndarray) -> Update | None:
     """The update of the points ``columns`` to ``weights`` (each in [0, 1)); None if ``F`` is
-    not positive definite or its condition number exceeds :data:`MAX_CONDITION`."""
+    not positive definite or its round-off amplification may exceed :data:`MAX_CONDITION`."""
     n = columns[0].Z.shape[1] - 1
     Z = np.concatenate([c.Z for c in columns])
     # U^T Z: the columns of U are non-zero on theta and on their own point only.
@@ -142,17 +159,15 @@ def update(columns: list[PointColumns], weights: np.ndarray) -> Update | None:
     L = np.zeros_like(F)
     if not _cholesky(F, L):
         return None
-    diagonal = np.diag(L)
-    condition = float((diagonal.max() / diagonal.min()) ** 2)  # a lower bound of cond(F)
-    if condition > SURE_CONDITION:  # the bound is not enough: the eigenvalues decide
-        eig = np.linalg.eigvalsh(F)
-        condition = float(eig[-1] / eig[0]) if eig[0] > 0.0 else np.inf
-        if condition > MAX_CONDITION:
-            return None
+    # F = diag(scale) - U^T Z forms a small F from terms of size up to max(scale): round-off
+    # of ~eps max(scale) in F is amplified by |F^-1| <= |L^-1|_F^2 (an upper bound).
+    amplification = float(scale.max() * _inverse_norm2(L))
+    if not amplification <= MAX_CONDITION:
+        return None
     # Y = Z L^-T: solve L Y^T = Z^T, columns first.
     Y = np.empty_like(Z)
     _lower_solve(L, Z.reshape(Z.shape[0], -1), Y.reshape(Z.shape[0], -1))
-    return Update(Z=Z, Y=Y, L=L, condition=condition)
+    return Update(Z=Z, Y=Y, L=L, condition=amplification)
 
 
 def solve(blocks: SquareRootBlocks, change: Update | None, v: np.ndarray) -> np.ndarray:

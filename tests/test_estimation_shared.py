@@ -137,3 +137,23 @@ def test_cache_rebuilds_for_another_noise_model() -> None:
     assert path == "own: another noise model"
     own = estimate(other, EstimationSettings(), prior=prior)
     np.testing.assert_array_equal(got.corrections, own.corrections)
+
+
+def test_a_badly_conditioned_update_is_solved_on_its_own() -> None:
+    """Measurements 1e5 times more precise than the priors: a failed point's downdate forms
+    its capacitance by cancelling ~10 digits (the update was 3e-8 m off before this rule), so
+    the run is solved by its own factorisation (exactly the per-run one)."""
+    rng = np.random.default_rng(2)
+    layout = make_layout(N, noise_sigma=(1e-7, 1e-6), deviation_sigma=(1e-2, 1e-1),
+                         placement_sigma=(1e-3, 1e-3))
+    valid = np.ones(N, dtype=bool)
+    valid[[5, 17]] = False
+    problem, _ = sample(rng, layout, valid=valid, theta=np.zeros(6))
+    prior = prepare_prior(problem)
+    shared = share(problem, prior)
+    settings = EstimationSettings(robust="none")
+    got, path = estimate_shared(problem, settings, shared)
+    assert path == "own: ill-conditioned update"
+    np.testing.assert_array_equal(got.corrections, estimate(problem, settings, prior=prior).corrections)
+    clean, _ = sample(rng, layout, theta=np.zeros(6))  # nothing failed: the shared factorisation itself
+    assert estimate_shared(clean, settings, shared)[1] == SHARED
