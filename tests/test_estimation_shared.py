@@ -141,8 +141,8 @@ def test_cache_rebuilds_for_another_noise_model() -> None:
 
 def test_a_badly_conditioned_update_is_solved_on_its_own() -> None:
     """Measurements 1e5 times more precise than the priors: a failed point's downdate forms
-    its capacitance by cancelling ~10 digits (the update was 3e-8 m off before this rule), so
-    the run is solved by its own factorisation (exactly the per-run one)."""
+    its capacitance by cancelling ~10 digits, so the run is solved by its own factorisation
+    (exactly the per-run one)."""
     rng = np.random.default_rng(2)
     layout = make_layout(N, noise_sigma=(1e-7, 1e-6), deviation_sigma=(1e-2, 1e-1),
                          placement_sigma=(1e-3, 1e-3))
