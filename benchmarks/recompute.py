@@ -193,6 +193,13 @@ def different_results(a: Path, b: Path, run_ids: list[str], name: str, batch: in
     return differ
 
 
+def unreproduced(lines: tuple, tables: bool) -> set[str]:
+    """Runs whose tables (else eq. 8 and estimate) changed by more than :data:`REPRODUCED` or
+    changed a status."""
+    return {line.run_id for line in lines for p in line.parts if (p.part not in ("eq8", "joint")) == tables
+            and (p.changed or not (p.max_translation <= REPRODUCED and p.max_rotation <= REPRODUCED))}
+
+
 _STEAL = [0, 0]
 """Steal and total CPU ticks at the last :func:`load`."""
 
@@ -264,15 +271,17 @@ def main() -> None:
                 raise SystemExit(f"{len(report.failed)} runs failed, e.g. {report.failed[0]}")
             moved = [(p.max_translation, p.max_rotation, p.part, line.run_id) for line in report.lines
                      for p in line.parts if not p.max_translation == p.max_rotation == p.changed == 0]
-            beyond = {line.run_id for line in report.lines for p in line.parts
-                      if p.changed or not (p.max_translation <= REPRODUCED and p.max_rotation <= REPRODUCED)}
+            estimate_parts = unreproduced(report.lines, tables=False)
+            table_parts = unreproduced(report.lines, tables=True)
+            tables = [m for m in moved if m[2] not in ("eq8", "joint")]
             label = f"{workers} worker{'s' * (workers > 1)}"
-            notes.append(f"{label}: {n - len(beyond)} of {n} runs reproduced the archived eq. 8, estimate "
-                         f"and tables to {REPRODUCED:.0e} m / rad with no status changed (unchanged training "
-                         f"and settings; the estimate on the shared factorisation), "
-                         f"{n - len({m[3] for m in moved})} of them bit for bit"
-                         + (f"; largest change {max(moved)[0]:.1e} m ({max(moved)[2]} of "
-                            f"{max(moved)[3]}), {max(m[1] for m in moved):.1e} rad" if moved else ""))
+            notes.append(f"{label}: {n - len(estimate_parts)} of {n} runs reproduced the archived eq. 8 and "
+                         f"estimate to {REPRODUCED:.0e} m / rad (the estimate on the shared factorisation; "
+                         f"unchanged training and settings), {n - len(table_parts)} the tables too, with no "
+                         f"status changed; {n - len({m[3] for m in moved})} bit for bit"
+                         + (f"; largest change in a table {max(tables)[0]:.1e} m ({max(tables)[2]} of "
+                            f"{max(tables)[3]}: rows where a limit binds are segment QPs' answers, equal "
+                            "to their tolerance)" if tables else ""))
             t = report.timings
             rates[workers] = n / report.wall
             rows.append([f"recompute, {workers} worker{'s' * (workers > 1)}", n, f"{report.wall:.2f}",

@@ -86,9 +86,12 @@ def _timeless(attrs: dict) -> dict:
 def test_unchanged_training_and_settings_reproduce_the_archive(archive, clusters):
     report = recompute(str(archive), clusters[2], batch=1)
     assert [line.run_id for line in report.lines] == ["r1", "r2", "r3"] and not report.failed
-    for line in report.lines:  # the shared factorisation: equal to the run's own solve to 1e-9 m
+    for line in report.lines:  # the shared factorisation: equal to the run's own solve to 1e-9 m;
+        # a table row where a limit binds is a segment QP's answer, equal to its tolerance (1e-8 m)
         assert {p.part for p in line.parts} == {"eq8", "joint", "weld", "clean", "inspect"}
-        assert all(p.max_translation < 1e-9 and p.max_rotation < 1e-9 and p.changed == 0 for p in line.parts)
+        for p in line.parts:
+            bound = 1e-9 if p.part in ("eq8", "joint") else 1e-8
+            assert p.max_translation < bound and p.max_rotation < bound and p.changed == 0, p
         assert next(p for p in line.parts if p.part == "eq8").max_translation == 0.0
     source = open_archive(archive)
     for run_id, new in _results(archive, OWN).items():
@@ -97,10 +100,10 @@ def test_unchanged_training_and_settings_reproduce_the_archive(archive, clusters
         assert set(new.arrays) == set(OUTCOME_ARRAYS) | {"eq7", "eq8"}
         for name in OUTCOME_ARRAYS:
             a, b = new.arrays[name], old.arrays[name]
-            if a.dtype.kind == "f":  # to 1e-9 of the array's largest value (m, rad, their squares)
-                scale = np.nanmax(np.abs(b), initial=0.0)
+            if a.dtype.kind == "f":  # the estimate to 1e-9 of its largest value, the tables to 1e-8 m
+                bound = 1e-8 if name.startswith("tables.") else 1e-9 * np.nanmax(np.abs(b), initial=0.0)
                 assert np.array_equal(np.isnan(a), np.isnan(b)), (run_id, name)
-                assert np.nanmax(np.abs(a - b), initial=0.0) <= 1e-9 * scale, (run_id, name)
+                assert np.nanmax(np.abs(a - b), initial=0.0) <= bound, (run_id, name)
             else:
                 assert np.array_equal(a, b), (run_id, name)
         assert np.array_equal(new.arrays["eq8"], run.corrections.eq8, equal_nan=True)
