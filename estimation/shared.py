@@ -42,6 +42,7 @@ import numpy as np
 from pathcorr.errors import EstimationError
 
 from . import graph, lowrank
+from .bayes_net import SquareRootBlocks
 from .estimate import OUTLIER_WEIGHT, RELINEARISE, Estimate, estimate
 from .factors import factor_groups, measurement_factors
 from .linearised import LinearisedMeasurements, evaluate, gradient_mismatch, linearise_measurements
@@ -68,7 +69,7 @@ class SharedFactorisation:
     prior: graph.PriorGraph
     rows: Whitening
     lin: LinearisedMeasurements
-    blocks: object
+    blocks: SquareRootBlocks
     joint: JointBlocks
     cov: np.ndarray
     rotation_tolerance: float
@@ -108,6 +109,8 @@ def share(problem: EstimationProblem, prior: graph.PriorGraph) -> SharedFactoris
     linear = graph.assemble(prior.graph, factors)
     solution = graph.solve(linear, prior.chain, prior.ordering, gtsam.VariableIndex(linear))
     joint, cov = posterior_covariances(solution.blocks, prior.chain, pose.C)
+    for shared_array in (joint.T, joint.dd, joint.dT, joint.d_next, cov):  # runs without an update
+        shared_array.flags.writeable = False  # return these very arrays: nobody may change them
     reach = np.linalg.norm(rows.W, ord=2, axis=(1, 2)) * np.linalg.norm(problem.p_wobj[rows.index], axis=1)
     tolerance = float(np.sqrt(2.0 * RELINEARISE / reach.max())) if reach.size and reach.max() > 0 else np.inf
     return SharedFactorisation(prior=prior, rows=rows, lin=lin, blocks=solution.blocks, joint=joint, cov=cov,
@@ -154,6 +157,8 @@ class _Run:
                                  z=np.einsum("mij,mj->mi", rows.W_own[self.sel], problem.dx[index]))
         self.position = self.chain.position[self.meas.index]
         self.n = problem.n_points
+        self.change: lowrank.Update | None = None
+        self.marginals: tuple[JointBlocks | None, np.ndarray] | None = None
 
     def factorise(self, weights: np.ndarray) -> bool:
         """Take the run's ``weights`` (M,); False if their update is too badly conditioned."""
