@@ -1,7 +1,7 @@
 """Batch recomputation of a small archive (three simulated jobs of the default cell) on dask.
 
 Truths: the archive's own corrections (unchanged training and settings reproduce them, to
-1e-9 m with the shared factorisation of the joint estimate; eq. 7/8 bit for bit), one worker
+1e-9 m with the joint estimate on one factorisation for all runs; eq. 7/8 bit for bit), one worker
 against two (identical results), the source archive left untouched, and a run whose chunk was
 corrupted on disk.
 """
@@ -86,7 +86,7 @@ def _timeless(attrs: dict) -> dict:
 def test_unchanged_training_and_settings_reproduce_the_archive(archive, clusters):
     report = recompute(str(archive), clusters[2], batch=1)
     assert [line.run_id for line in report.lines] == ["r1", "r2", "r3"] and not report.failed
-    for line in report.lines:  # the shared factorisation: equal to the run's own solve to 1e-9 m;
+    for line in report.lines:  # one factorisation for all runs: equal to the run's own solve to 1e-9 m;
         # a table row where a limit binds is a segment QP's answer, equal to its tolerance (1e-8 m)
         assert {p.part for p in line.parts} == {"eq8", "joint", "weld", "clean", "inspect"}
         for p in line.parts:
