@@ -1,8 +1,9 @@
 """Batch recomputation of a small archive (three simulated jobs of the default cell) on dask.
 
-Truths: the archive's own corrections (unchanged training and settings reproduce them bit
-for bit), one worker against two (identical results), the source archive left untouched,
-and a run whose chunk was corrupted on disk.
+Truths: the archive's own corrections (unchanged training and settings reproduce them, to
+1e-9 m with the joint estimate on one factorisation for all runs; eq. 7/8 bit for bit), one worker
+against two (identical results), the source archive left untouched, and a run whose chunk was
+corrupted on disk.
 """
 
 from __future__ import annotations
@@ -85,16 +86,26 @@ def _timeless(attrs: dict) -> dict:
 def test_unchanged_training_and_settings_reproduce_the_archive(archive, clusters):
     report = recompute(str(archive), clusters[2], batch=1)
     assert [line.run_id for line in report.lines] == ["r1", "r2", "r3"] and not report.failed
-    for line in report.lines:
+    for line in report.lines:  # one factorisation for all runs: equal to the run's own solve to 1e-9 m;
+        # a table row where a limit binds is a segment QP's answer, equal to its tolerance (1e-8 m)
         assert {p.part for p in line.parts} == {"eq8", "joint", "weld", "clean", "inspect"}
-        assert all(p.max_translation == 0.0 and p.max_rotation == 0.0 and p.changed == 0 for p in line.parts)
+        for p in line.parts:
+            bound = 1e-9 if p.part in ("eq8", "joint") else 1e-8
+            assert p.max_translation < bound and p.max_rotation < bound and p.changed == 0, p
+        assert next(p for p in line.parts if p.part == "eq8").max_translation == 0.0
     source = open_archive(archive)
     for run_id, new in _results(archive, OWN).items():
         run = read_run(source, run_id, profiles=False)
         old = run.results[PIPELINE]
         assert set(new.arrays) == set(OUTCOME_ARRAYS) | {"eq7", "eq8"}
         for name in OUTCOME_ARRAYS:
-            assert np.array_equal(new.arrays[name], old.arrays[name], equal_nan=True), (run_id, name)
+            a, b = new.arrays[name], old.arrays[name]
+            if a.dtype.kind == "f":  # the estimate to 1e-9 of its largest value, the tables to 1e-8 m
+                bound = 1e-8 if name.startswith("tables.") else 1e-9 * np.nanmax(np.abs(b), initial=0.0)
+                assert np.array_equal(np.isnan(a), np.isnan(b)), (run_id, name)
+                assert np.nanmax(np.abs(a - b), initial=0.0) <= bound, (run_id, name)
+            else:
+                assert np.array_equal(a, b), (run_id, name)
         assert np.array_equal(new.arrays["eq8"], run.corrections.eq8, equal_nan=True)
         assert np.array_equal(new.arrays["eq7"], run.corrections.eq7, equal_nan=True)
         assert _timeless(new.attrs)["tables"] == _timeless(old.attrs)["tables"]
@@ -345,3 +356,54 @@ def test_losing_every_worker_mid_run_is_said_and_stops_with_the_count(archive, c
     assert losing.lost and len(said) == 1 and said[0].startswith("no dask worker left on the scheduler")
     report = recompute(str(archive), clusters[1])  # with a worker again: everything is done
     assert not report.failed and len(report.lines) == 3
+
+
+@pytest.mark.slow
+def test_real_dask_scheduler_and_worker_processes_on_loopback(base, tmp_path):
+    """``dask scheduler`` and two ``dask worker`` processes started as a user would, on
+    127.0.0.1; the recomputation through ``--scheduler`` writes what an in-process cluster
+    writes, bit for bit."""
+    import json as _json
+    import os
+    import subprocess
+    import sys
+    import time
+
+    one, two = tmp_path / "one.zarr", tmp_path / "two.zarr"
+    shutil.copytree(base, one)
+    shutil.copytree(base, two)
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    worker = [sys.executable, "-m", "distributed.cli.dask_worker"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(Path(__file__).parents[1]),
+                                                                     os.environ.get("PYTHONPATH")]))}
+    file = tmp_path / "scheduler.json"
+    started = [subprocess.Popen([*dask, "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                 "--scheduler-file", str(file)], env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 60
+        while not file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = _json.loads(file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        for name in ("w1", "w2"):
+            started.append(subprocess.Popen([*worker, address, "--host", "127.0.0.1", "--nthreads", "1",
+                                             "--no-dashboard", "--name", name], env=env,
+                                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        assert main(["recompute", str(one), "--scheduler", address, "--wait", "60"]) == 0
+        with Client(address, timeout="10s") as client:
+            assert len(client.scheduler_info()["workers"]) == 2
+    finally:
+        for process in started:
+            process.terminate()
+        for process in started:
+            process.wait(timeout=30)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster, Client(cluster, set_as_default=False) as client:
+        recompute(str(two), client)
+    a, b = _results(one, OWN), _results(two, OWN)
+    assert set(a) == set(b) == {"r1", "r2", "r3"}
+    for run_id in a:
+        assert set(a[run_id].arrays) == set(b[run_id].arrays)
+        for k in a[run_id].arrays:
+            assert np.array_equal(a[run_id].arrays[k], b[run_id].arrays[k], equal_nan=True), (run_id, k)
