@@ -107,9 +107,6 @@ RELINEARISE = 1.0
 """Linearisation error (whitened, max over points) beyond which the measurement rows are
 relinearised and refactorised instead of taking simplified Gauss-Newton steps."""
 
-WEIGHT_ROTATION = 1e-3
-"""Rotation (rad) between the iterate's pose correction and its linearisation point beyond
-which robust weights are not taken from its residuals: it is relinearised first."""
 
 
 def _simplified_step(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np.ndarray,
@@ -128,6 +125,24 @@ def _simplified_step(meas: Measurements, lin: LinearisedMeasurements, p_wobj: np
     g_dev[meas.index] = g_meas
     step_theta, step_dev = information_solve(solution.blocks, chain, g_theta, g_dev)
     return solution.theta - step_theta, solution.deviations - step_dev
+
+
+def next_weights(norm: np.ndarray, weights: np.ndarray, rejected: np.ndarray, may_reject: bool,
+                 settings: EstimationSettings) -> np.ndarray:
+    """The robust weights (M,) after ``weights`` from the predictive norms ``norm`` (M,).
+
+    Weights only decrease: neighbours' predictive norms depend on each other's weights, and
+    a monotone sequence cannot oscillate between two states. When ``may_reject`` (the
+    iterate needs no further step and is its own linearisation), the worst point beyond the outlier threshold
+    loses its vote for good (marked in ``rejected`` (M,) bool, in place; its factor stays,
+    weighted :data:`OUTLIER_WEIGHT`); one per solve, so that an outlier's neighbours, swamped
+    before it is out, are judged again without it.
+    """
+    new = robust_weights(norm, settings.robust, settings.robust_k)
+    candidates = np.flatnonzero((norm > settings.outlier_threshold) & ~rejected)
+    if candidates.size and may_reject:
+        rejected[candidates[np.argmax(norm[candidates])]] = True
+    return np.where(rejected, OUTLIER_WEIGHT, np.minimum(new, weights))
 
 
 def estimate(problem: EstimationProblem, settings: EstimationSettings | None = None,
@@ -186,37 +201,33 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
             * np.abs(residual - previous).max(initial=0.0))
         consistent = mismatch < tol or next_step < tol
         new_weights = weights
-        # Weights only from residuals of a linearisation near the iterate: solved at the
-        # first linearisation (theta = 0), a placement rotation of 0.3-0.6 deg left whitened
-        # predictive norms of 18-65 at most points of a random cell while the linearisation
-        # error was below 1, and weights that only decrease never rose again (the predicted
-        # 1-sigma up to 2x too large). Such an iterate is relinearised first.
-        settled = not robust or np.linalg.norm(theta[3:] - pose.theta[3:]) < WEIGHT_ROTATION
-        if robust and settled and mismatch < RELINEARISE:
-            new_weights = robust_weights(norm, settings.robust, settings.robust_k)
-            # Weights only decrease: neighbours' predictive norms depend on each other's
-            # weights, and a monotone sequence cannot oscillate between two states. Once the
-            # iterate is consistent (no further step needed), the worst point beyond
-            # the outlier threshold loses its vote for good (its factor stays, weighted
-            # OUTLIER_WEIGHT); one per solve, so that an outlier's neighbours, swamped
-            # before it is out, are judged again without it.
-            candidates = np.flatnonzero((norm > settings.outlier_threshold) & ~rejected)
-            if candidates.size and consistent:
-                rejected[candidates[np.argmax(norm[candidates])]] = True
-            new_weights = np.where(rejected, OUTLIER_WEIGHT, np.minimum(new_weights, weights))
+        # Weights only from an iterate that needs no further step (the nonlinear optimum of
+        # the current weights): solved at the first linearisation (theta = 0), a placement
+        # rotation of 0.3-0.6 deg left whitened predictive norms of 18-65 at most points of a
+        # random cell (a linearisation error of 0.9, amplified ~40x at points that decide
+        # their own local deviation), and weights that only decrease never rose again (the
+        # predicted 1-sigma up to 2x too large).
+        # A rejection is for good, so it waits for an iterate linearised at itself; a
+        # candidate seen at another one relinearises first (a good end point of a random
+        # cell was rejected from a norm of 5.3 that was 2.6 after relinearising).
+        pending = False
+        if robust and consistent:
+            exact = mismatch < tol
+            new_weights = next_weights(norm, weights, rejected, exact, settings)
+            pending = not exact and bool(np.any((norm > settings.outlier_threshold) & ~rejected))
         reweight = np.flatnonzero(np.abs(new_weights - weights) >= tol)
-        if reweight.size == 0 and consistent and settled:
+        if reweight.size == 0 and consistent and not pending:
             converged = True
             break
         if iteration == settings.max_iterations:
             break
         iteration += 1
-        if reweight.size == 0 and mismatch < RELINEARISE and settled:
+        if reweight.size == 0 and mismatch < RELINEARISE and not pending:
             theta, deviations = _simplified_step(meas, lin, problem.p_wobj, chain, solution,
                                                  theta, deviations, residual, weights)
             previous = residual
             continue
-        if mismatch >= RELINEARISE or not settled:
+        if mismatch >= RELINEARISE or pending:
             pose, weights, changed = linearise_pose(theta, problem.p_wobj), new_weights, everyone
         else:
             weights = weights.copy()

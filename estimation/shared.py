@@ -43,14 +43,13 @@ from pathcorr.errors import EstimationError
 
 from . import graph, lowrank
 from .bayes_net import SquareRootBlocks
-from .estimate import OUTLIER_WEIGHT, RELINEARISE, Estimate, estimate
+from .estimate import RELINEARISE, Estimate, estimate, next_weights
 from .factors import factor_groups, measurement_factors
 from .linearised import LinearisedMeasurements, evaluate, gradient_mismatch, linearise_measurements
 from .marginals import JointBlocks, posterior_covariances
 from .model import Measurements, Whitening, pose_from_theta, whiten_measurements, whitening
 from .predictive import predictive_norm
 from .problem import EstimationProblem, EstimationSettings
-from .robust import robust_weights
 
 SHARED = "shared"
 """The path of a run solved on the shared factorisation."""
@@ -222,12 +221,11 @@ def estimate_shared(problem: EstimationProblem, settings: EstimationSettings | N
             2.0 * np.linalg.norm(theta[3:] - pose.theta[3:]) * np.abs(residual - previous).max(initial=0.0))
         consistent = mismatch < tol or next_step < tol
         new_weights = weights
-        if robust:
-            new_weights = robust_weights(norm, settings.robust, settings.robust_k)
-            candidates = np.flatnonzero((norm > settings.outlier_threshold) & ~rejected)
-            if candidates.size and consistent:
-                rejected[candidates[np.argmax(norm[candidates])]] = True
-            new_weights = np.where(rejected, OUTLIER_WEIGHT, np.minimum(new_weights, weights))
+        if robust and consistent:
+            exact = mismatch < tol
+            new_weights = next_weights(norm, weights, rejected, exact, settings)
+            if not exact and np.any((norm > settings.outlier_threshold) & ~rejected):
+                return estimate(problem, settings, prior=shared.prior), "own: relinearised"
         reweight = np.flatnonzero(np.abs(new_weights - weights) >= tol)
         if reweight.size == 0 and consistent:
             converged = True

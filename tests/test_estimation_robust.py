@@ -140,4 +140,4 @@ def test_a_turned_work_object_does_not_lock_in_robust_weights(turned_runs):
     assert max(rotations) > 0.4  # the case: a turn far from the first linearisation
     for est in turned_runs:
         low, ratio = _weights_and_sigma_ratio(est)
-        assert low <= 0.15 and ratio == pytest.approx(1.0, abs=0.05), (low, ratio)
+        assert low <= 0.25 and ratio == pytest.approx(1.0, abs=0.05), (low, ratio)

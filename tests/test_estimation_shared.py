@@ -19,8 +19,10 @@ N = 60
 
 
 def _runs(seed: int, count: int):
-    """Random runs of one layout: failed points, gross outliers, and every fourth run with a
-    pose correction 15x its prior (forces a relinearisation)."""
+    """Random runs of one layout, in fours: a pose correction 0.05x its prior with three
+    gross outliers (rejected on the shared factorisation: the iterate is its own
+    linearisation), 1x without outliers, 1x with outliers (a rejection waits for a
+    relinearised iterate), 15x (relinearised); failed points in all."""
     rng = np.random.default_rng(seed)
     layout = random_dofs(make_layout(N, rotations=True, training_frames=True,
                                      noise_sigma=(5e-5, 5e-4), deviation_sigma=(4e-4, 1e-3),
@@ -29,11 +31,12 @@ def _runs(seed: int, count: int):
     runs = []
     for k in range(count):
         valid = rng.random(N) > 0.08
-        theta = layout.placement_sigma * rng.standard_normal(6) * (15.0 if k % 4 == 3 else 1.0)
+        theta = layout.placement_sigma * rng.standard_normal(6) * (0.05, 1.0, 1.0, 15.0)[k % 4]
         problem, _ = sample(rng, layout, theta=theta, valid=valid)
         dx = problem.dx.copy()
         bad = rng.choice(np.flatnonzero(valid), 3, replace=False)
-        dx[bad] += np.where(problem.dof_mask[bad], rng.choice([-1, 1], (3, 6)) * 3e-3, 0.0)
+        if k % 4 != 1:
+            dx[bad] += np.where(problem.dof_mask[bad], rng.choice([-1, 1], (3, 6)) * 3e-3, 0.0)
         runs.append(dataclasses.replace(problem, dx=dx))
     return layout, runs
 
