@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from pathcorr.archive import COMPLETE, INCOMPLETE, RunRecord, list_runs, open_archive, read_run, write_run
+from pathcorr.archive.profiles import max_error
 from pathcorr.errors import ArchiveError
 
 REPO = Path(__file__).absolute().parents[1]
@@ -96,7 +97,7 @@ def test_a_writer_killed_mid_run_leaves_earlier_runs_intact(tmp_path, record):
     for i in range(3):
         run = read_run(archive, f"run-00{i}")
         assert run.workobject_id == f"body-{i}"
-        assert np.array_equal(run.profiles, record.profiles, equal_nan=True)
+        assert max_error(record.profiles, run.profiles) <= record.profile_step / 2 + 1e-12
         assert np.array_equal(run.corrections.eq8, record.corrections.eq8, equal_nan=True)
     with pytest.raises(ArchiveError, match="runs/run-003 is incomplete .its writer did not finish."):
         read_run(archive, "run-003")

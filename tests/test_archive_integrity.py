@@ -131,14 +131,24 @@ def test_records_written_before_the_attribute_check_still_read(root, job):
     assert np.array_equal(run.corrections.eq8, job.corrections.eq8, equal_nan=True)
 
 
-@pytest.mark.parametrize("version, shown", [(True, "true"), (1.0, "1.0"), ("1", '"1"'), (2, "2")])
-def test_only_the_integer_format_version_1_is_accepted(root, capsys, version, shown):
+@pytest.mark.parametrize("version, shown",
+                         [(True, "true"), (1.0, "1.0"), ("1", '"1"'), (2.0, "2.0"), (3, "3")])
+def test_only_the_integer_format_versions_1_and_2_are_accepted(root, capsys, version, shown):
     _edit(root / "zarr.json", lambda a: a.__setitem__("pathcorr_archive_format", version))
     for mode in ("r", "a"):
         with pytest.raises(ArchiveError, match=f"unknown archive format version {shown}; this pathcorr "
-                                               "reads version 1"):
+                                               "reads version 2 .and 1"):
             open_archive(root, mode=mode)
     _one_line_error(capsys, ["runs", "list", str(root)], f"unknown archive format version {shown}")
+
+
+def test_a_version_1_archive_reads_as_is_and_is_upgraded_when_written_to(root, job):
+    _edit(root / "zarr.json", lambda a: a.__setitem__("pathcorr_archive_format", 1))
+    run = read_run(open_archive(root), "r1")
+    assert np.array_equal(run.corrections.eq8, job.corrections.eq8, equal_nan=True)
+    assert json.loads((root / "zarr.json").read_text())["attributes"]["pathcorr_archive_format"] == 1
+    open_archive(root, mode="a")
+    assert json.loads((root / "zarr.json").read_text())["attributes"]["pathcorr_archive_format"] == 2
 
 
 def _cell_nodes(root: Path) -> list[str]:

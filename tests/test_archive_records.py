@@ -34,6 +34,7 @@ from pathcorr.archive import (
     write_run,
     write_training,
 )
+from pathcorr.archive.profiles import max_error
 from pathcorr.correction.pointwise import CorrectionModel, apply
 from pathcorr.correction.training import train_from_samples
 from pathcorr.errors import ArchiveError
@@ -80,7 +81,11 @@ def _run(job, run_id="r1", time=TIME, workobject_id="body-0001", **kwargs) -> Ru
 
 
 def _assert_runs_equal(got: RunRecord, want: RunRecord) -> None:
-    """All fields but the results (compared by the tests that write some)."""
+    """All fields but the results (compared by the tests that write some); the profiles within
+    half the step they are stored at (bit for bit when stored as float64)."""
+    if want.profiles is not None and want.profile_step is not None:
+        assert max_error(want.profiles, got.profiles) <= want.profile_step / 2 + 1e-12
+        got, want = replace(got, profiles=None), replace(want, profiles=None)
     _assert_same(replace(got, results={}), replace(want, results={}))
 
 

@@ -10,15 +10,14 @@ produced it.
 version); :mod:`pathcorr.archive.records` maps the typed records onto it.
 """
 
+from pathcorr.archive.listing import RunInfo, list_runs
 from pathcorr.archive.records import (
     CellRecord,
     Result,
-    RunInfo,
     RunRecord,
     TrainingRecord,
     add_result,
     correction_summary,
-    list_runs,
     read_cell,
     read_field,
     read_run,

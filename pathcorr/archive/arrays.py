@@ -1,11 +1,12 @@
 """One archive array as zarr (format v3) stores it: one chunk, raw or blosc-compressed.
 
-Every array of a node is a zarr v3 array of one chunk. Those below
-:data:`COMPRESS_MIN_BYTES` (all but the profiles) use the ``bytes`` codec alone, so the
-array is two documents: its ``zarr.json`` (:func:`metadata_doc`, zarr's own serialisation)
-and its chunk at :func:`chunk_key`, the C-ordered little-endian bytes. The store writes
-and reads those two directly (:func:`decode_raw`), byte for byte what zarr's array API
-writes; compressed arrays go through zarr (:func:`array_metadata`).
+Every array of a node is a zarr v3 array of one chunk: two documents, its ``zarr.json``
+(:func:`metadata_doc`, zarr's own serialisation) and its chunk at :func:`chunk_key`. Those
+below :data:`COMPRESS_MIN_BYTES` use the ``bytes`` codec alone (the chunk is the C-ordered
+little-endian bytes, byte for byte what zarr's array API writes); larger ones add blosc
+with byte shuffle (:func:`codec_name`: zstd, lz4 for float arrays of 64 KiB and more as
+archives of format 1 wrote them). The store encodes and decodes both documents itself
+(:func:`encode_chunk`, :func:`decode_raw`) in one thread hop per node; zarr reads them.
 """
 
 from __future__ import annotations
@@ -16,14 +17,20 @@ import zlib
 from typing import Any
 
 import numpy as np
+from numcodecs import Blosc
 from zarr.codecs import BloscCodec
 from zarr.core.buffer import Buffer, default_buffer_prototype
 from zarr.core.metadata.v3 import ArrayV3Metadata
 
 from pathcorr.errors import ArchiveError
 
-COMPRESS_MIN_BYTES = 64 * 1024
-"""Arrays at least this large are compressed (blosc lz4 + byte shuffle); smaller ones raw."""
+COMPRESS_MIN_BYTES = 2048
+"""Arrays at least this large are blosc-compressed with byte shuffle; smaller ones raw."""
+LZ4_MIN_BYTES = 64 * 1024
+"""Float arrays at least this large use lz4 (format 1's only codec: fast on large float
+profiles), all others zstd (the scaled-integer profiles: 3.3x; covariances ~1.7x)."""
+CODECS = (None, "zstd", "lz4")
+"""The codecs an array may be stored with (None: raw)."""
 
 
 def crc(a: np.ndarray) -> int:
@@ -42,24 +49,34 @@ def prepare(path: str, name: str, a: object) -> np.ndarray:
     return a.astype(a.dtype.newbyteorder("<"), order="C", copy=False)
 
 
-def compressed(shape: tuple[int, ...] | list[int], dtype: np.dtype) -> bool:
-    """Whether an array of ``shape`` and ``dtype`` is stored blosc-compressed."""
-    return int(np.prod(shape)) * dtype.itemsize >= COMPRESS_MIN_BYTES
+def codec_name(shape: tuple[int, ...] | list[int], dtype: np.dtype) -> str | None:
+    """The blosc compressor an array of ``shape`` and ``dtype`` is written with (None: raw)."""
+    size = int(np.prod(shape)) * dtype.itemsize
+    if size < COMPRESS_MIN_BYTES:
+        return None
+    return "lz4" if dtype.kind == "f" and size >= LZ4_MIN_BYTES else "zstd"
 
 
-def array_metadata(a: np.ndarray) -> ArrayV3Metadata:
-    """zarr v3 metadata of a one-chunk array; large arrays blosc-compressed."""
-    return metadata(a.shape, a.dtype.name)
+@functools.lru_cache(maxsize=16)
+def _blosc(cname: str, typesize: int) -> Blosc:
+    return Blosc(cname=cname, clevel=5, shuffle=Blosc.SHUFFLE, blocksize=0, typesize=typesize)
+
+
+def encode_chunk(a: np.ndarray) -> bytes:
+    """The chunk of a prepared array: its bytes, blosc-compressed if :func:`codec_name` says."""
+    cname = codec_name(a.shape, a.dtype)
+    return a.tobytes() if cname is None else bytes(_blosc(cname, a.dtype.itemsize).encode(a.tobytes()))
 
 
 @functools.lru_cache(maxsize=256)
-def metadata(shape: tuple[int, ...], dtype_name: str) -> ArrayV3Metadata:
-    """zarr v3 metadata of a one-chunk array of ``shape`` and ``dtype_name`` (cached)."""
+def metadata(shape: tuple[int, ...], dtype_name: str, cname: str | None | bool = True) -> ArrayV3Metadata:
+    """zarr v3 metadata of a one-chunk array of ``shape`` and ``dtype_name`` (cached), stored
+    with ``cname`` (True: the codec this code writes it with, :func:`codec_name`)."""
     dtype = np.dtype(dtype_name)
     codecs: list[dict[str, Any]] = [{"name": "bytes", "configuration": {"endian": "little"}}]
-    if compressed(shape, dtype):
-        codecs.append(BloscCodec(cname="lz4", clevel=5, shuffle="shuffle",
-                                 typesize=dtype.itemsize).to_dict())
+    cname = codec_name(shape, dtype) if cname is True else cname
+    if cname is not None:
+        codecs.append(BloscCodec(cname=cname, clevel=5, shuffle="shuffle", typesize=dtype.itemsize).to_dict())
     fill = "NaN" if dtype.kind == "f" else (False if dtype.kind == "b" else 0)
     return ArrayV3Metadata.from_dict({
         "zarr_format": 3,
@@ -76,9 +93,22 @@ def metadata(shape: tuple[int, ...], dtype_name: str) -> ArrayV3Metadata:
 
 
 @functools.lru_cache(maxsize=256)
-def metadata_doc(shape: tuple[int, ...], dtype_name: str) -> bytes:
+def metadata_doc(shape: tuple[int, ...], dtype_name: str, cname: str | None | bool = True) -> bytes:
     """The ``zarr.json`` bytes zarr writes for :func:`metadata` (zarr's own serialisation)."""
-    return metadata(shape, dtype_name).to_buffer_dict(default_buffer_prototype())["zarr.json"].to_bytes()
+    meta = metadata(shape, dtype_name, cname)
+    return meta.to_buffer_dict(default_buffer_prototype())["zarr.json"].to_bytes()
+
+
+def _stored_codec(meta: bytes, shape: tuple[int, ...], dtype: np.dtype) -> str | None:
+    """Which of :data:`CODECS` the array document ``meta`` describes; ValueError if none."""
+    if meta == metadata_doc(shape, dtype.name):
+        return codec_name(shape, dtype)
+    doc = json.loads(meta)
+    for cname in CODECS:
+        if doc == json.loads(metadata_doc(shape, dtype.name, cname)):
+            return cname
+    raise ValueError(f"its zarr.json does not describe a one-chunk {dtype.name} array of shape "
+                     f"{list(shape)}")
 
 
 def chunk_key(path: str, ndim: int) -> str:
@@ -88,20 +118,20 @@ def chunk_key(path: str, ndim: int) -> str:
 
 def decode_raw(meta: Buffer | None, chunk: Buffer | None, shape: tuple[int, ...],
                 dtype: np.dtype) -> np.ndarray:
-    """An uncompressed one-chunk array from its ``zarr.json`` (checked to be the one this store
-    writes for it) and its chunk (the ``bytes`` codec alone: C-ordered little-endian bytes)."""
+    """A one-chunk array from its ``zarr.json`` (checked to be one this store writes: raw or
+    one of :data:`CODECS`) and its chunk (C-ordered little-endian bytes, blosc-compressed
+    when the document says so)."""
     if meta is None:
         raise KeyError("its zarr.json is missing")
-    expected = metadata_doc(shape, dtype.name)
-    if meta.to_bytes() != expected and json.loads(meta.to_bytes()) != json.loads(expected):
-        raise ValueError(f"its zarr.json does not describe a one-chunk {dtype.name} array of shape "
-                         f"{list(shape)}")
+    cname = _stored_codec(meta.to_bytes(), shape, dtype)
     size = int(np.prod(shape))
     if size == 0:
         return np.zeros(shape, dtype)
     if chunk is None:
         raise KeyError("its chunk is missing")
     data = chunk.to_bytes()
+    if cname is not None:
+        data = bytes(_blosc(cname, dtype.itemsize).decode(data))
     if len(data) != size * dtype.itemsize:
         raise ValueError(f"its chunk holds {len(data)} bytes, expected {size * dtype.itemsize}")
     return np.frombuffer(data, dtype=dtype).reshape(shape)

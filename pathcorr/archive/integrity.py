@@ -32,8 +32,10 @@ WRITER_ATTR = "pathcorr_writer"
 """Group attribute: the random token of the writer that claimed the node."""
 FORMAT_ATTR = "pathcorr_archive_format"
 """Root attribute holding the version of pathcorr's archive layout."""
-FORMAT_VERSION = 1
-"""The layout version this code writes and reads."""
+FORMAT_VERSION = 2
+"""The layout version this code writes (2: profiles as scaled integers, prune records)."""
+READ_VERSIONS = (1, 2)
+"""The layout versions this code reads; a version-1 archive opened for writing is upgraded."""
 WAIT_FOR_WRITER = 10.0
 """Seconds a writer waits for another writer's earlier claim of the same content to complete
 before taking it for a killed writer's (:func:`earlier_claim`)."""
@@ -73,10 +75,26 @@ def record_problem(record: object, attrs: Mapping[str, Any]) -> str | None:
 
 def version_problem(version: object) -> str | None:
     """Why a root's ``pathcorr_archive_format`` value is not readable here; None if it is."""
-    if type(version) is int and version == FORMAT_VERSION:
+    if type(version) is int and version in READ_VERSIONS:
         return None
     return (f"unknown archive format version {json.dumps(version)}; this pathcorr reads version "
-            f"{FORMAT_VERSION}")
+            f"{FORMAT_VERSION} (and 1, upgraded when written to)")
+
+
+async def upgrade_root(store: Any) -> bool:
+    """Set an older readable archive's root version to :data:`FORMAT_VERSION` before writing
+    (an older reader would take a version-2 run's integer profiles for no profiles); whether
+    it was upgraded. One atomic replace of the root document; its other attributes are kept."""
+    from zarr.core.buffer import default_buffer_prototype
+
+    from .nodes import doc_key, group_doc
+
+    buf = await store.get(doc_key(""), prototype=default_buffer_prototype())
+    attrs = json.loads(buf.to_bytes()).get("attributes", {})
+    if attrs.get(FORMAT_ATTR) == FORMAT_VERSION:
+        return False
+    await store.set(doc_key(""), group_doc({**attrs, FORMAT_ATTR: FORMAT_VERSION}))
+    return True
 
 
 def _number(name: str) -> int:

@@ -35,11 +35,13 @@ class Node:
 
     ``arrays``: numbers or booleans of any shape (strings belong in ``attrs``). ``attrs``:
     plain JSON; they are read back as JSON types (tuples come back as lists). Keys starting
-    with :data:`RESERVED_PREFIX` are the store's.
+    with :data:`RESERVED_PREFIX` are the store's. ``pruned``, on reading: when arrays of the
+    node were dropped by retention (:mod:`pathcorr.archive.retention`), else None.
     """
 
     arrays: Mapping[str, np.ndarray] = field(default_factory=dict)
     attrs: Mapping[str, Any] = field(default_factory=dict)
+    pruned: str | None = None
 
 
 @dataclass(frozen=True)
@@ -48,7 +50,8 @@ class Head:
 
     ``status`` is :data:`COMPLETE`, :data:`INCOMPLETE` (its writer has not finished or was
     killed) or :data:`DAMAGED` (``problem`` says why). ``arrays`` maps each array name of a
-    complete node to its completion record ``{"shape", "dtype", "crc32"}``.
+    complete node to its completion record ``{"shape", "dtype", "crc32"}``; ``pruned`` is the
+    record's note of arrays dropped since (``{"time", "arrays", "bytes"}``), else None.
     """
 
     path: str
@@ -56,6 +59,7 @@ class Head:
     attrs: Mapping[str, Any]
     arrays: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     problem: str = ""
+    pruned: Mapping[str, Any] | None = None
 
     @property
     def name(self) -> str:

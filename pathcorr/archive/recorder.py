@@ -4,14 +4,23 @@
 :meth:`StationArchive.record` after every finished run. The clock is read here, at the
 edge. Trigger times are not known over the robot interface (the robot reports a trigger
 counter), so a served run archives them as NaN and its motion time as 0 (unknown).
+
+For a server that runs for months: :attr:`StationArchive.next_run_id` continues the station's
+run numbers after the archive's last run (run ids stay unique across restarts),
+:meth:`StationArchive.find_run` serves a work object's run that left the station's memory,
+and ``prune_after`` drops the profiles of runs older than that as new runs come in.
 """
 
 from __future__ import annotations
 
+import re
+from collections import deque
 from collections.abc import Callable
-from datetime import UTC, datetime
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
 
 import numpy as np
+from zarr.core.sync import sync
 
 from pathcorr.archive.records import (
     CellRecord,
@@ -21,23 +30,69 @@ from pathcorr.archive.records import (
     write_run,
     write_training,
 )
-from pathcorr.archive.results import PIPELINE, outcome_result
-from pathcorr.archive.store import ArchiveStore
+from pathcorr.archive.results import PIPELINE, outcome_result, read_tables
+from pathcorr.archive.retention import prune_profiles, prune_run
+from pathcorr.archive.store import COMPLETE, ArchiveStore
 from pathcorr.cell.model import Cell
 from pathcorr.correction.pipeline import RunResult
 from pathcorr.correction.training import PointTraining
 
+_STATION_RUN = re.compile(r"Z-(\d+)$")
+"""A served run's id ends in ``Z-<station run number>``."""
+
+
+@dataclass(frozen=True)
+class ArchivedRun:
+    """A finished run read back from the archive: what CORRECTIONS needs of it."""
+
+    run_id: int
+    workobject: str
+    tables: dict
+    archive_id: str
+
 
 class StationArchive:
-    """Writes a station's cell, trainings and runs into one archive as they happen."""
+    """Writes a station's cell, trainings and runs into one archive as they happen.
+
+    ``prune_after``: the profiles of runs older than this are dropped (once over the whole
+    archive when made, then each run written by this station when it is that old); None: never.
+    """
 
     def __init__(self, archive: ArchiveStore, cell: Cell, cell_text: str,
-                 clock: Callable[[], datetime] = lambda: datetime.now(UTC)) -> None:
+                 clock: Callable[[], datetime] = lambda: datetime.now(UTC),
+                 prune_after: timedelta | None = None) -> None:
         self.archive, self.cell, self.clock = archive, cell, clock
         self.cell_id = write_cell(archive, CellRecord(cell.name, cell.source, cell_text))
         self._trainings: tuple[PointTraining, ...] | None = None
         self.training_id: str | None = None
         self.previous_run: str | None = None
+        names = sync(archive._entries("runs"))
+        numbers = [int(m.group(1)) for m in map(_STATION_RUN.search, names) if m]
+        self.next_run_id = max(numbers, default=0) + 1
+        """The station's first run number: one after the archive's largest."""
+        self.prune_after = prune_after
+        self._to_prune: deque[tuple[datetime, str]] = deque()
+        if prune_after is not None:
+            prune_profiles(archive, prune_after, clock())
+
+    def find_run(self, workobject: str) -> ArchivedRun | None:
+        """The newest complete served run of ``workobject`` with its tables, or None.
+
+        Scans the served runs newest first, one group document each (~0.1 ms): a work object
+        many runs back costs that many reads."""
+        names = sorted((n for n in sync(self.archive._entries("runs")) if _STATION_RUN.search(n)),
+                       reverse=True)
+        for name in names:
+            head = self.archive.head(f"runs/{name}")
+            if head is None or head.status != COMPLETE or head.attrs.get("workobject_id") != workobject:
+                continue
+            result = self.archive.read_node(f"runs/{name}/results/{PIPELINE}")
+            return ArchivedRun(int(_STATION_RUN.search(name).group(1)), workobject, read_tables(result), name)
+        return None
+
+    def _prune_due(self, now: datetime) -> None:
+        while self._to_prune and now - self._to_prune[0][0] > self.prune_after:
+            prune_run(self.archive, self._to_prune.popleft()[1], now)
 
     def _training(self, trainings: tuple[PointTraining, ...], now: datetime) -> str:
         known = self._trainings
@@ -57,9 +112,12 @@ class StationArchive:
             run_id, now, result.workobject, tuple(p.name for p in self.cell.measurement.points),
             result.T_wobj_tcp_reported, np.full(n, np.nan), 0.0, result.profiles,
             result.corrections, training_id=training_id, cell_id=self.cell_id,
-            settings={"source": "robot interface"},
+            settings={"source": "robot interface", "station_run": result.run_id},
             results={PIPELINE: outcome_result(result.estimate, result.tables,
                                               previous_run=self.previous_run,
                                               consistency=result.consistency)}))
         self.previous_run = run_id
+        if self.prune_after is not None:
+            self._to_prune.append((now, run_id))
+            self._prune_due(now)
         return run_id

@@ -12,13 +12,16 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from datetime import UTC, datetime, timedelta
+from datetime import datetime, timedelta
 from typing import Any
 
 import numpy as np
 import zarr
 
 from pathcorr import __version__
+from pathcorr.archive.profiles import PROFILE_ARRAYS, PROFILE_STEP
+from pathcorr.archive.profiles import decode as decode_profiles
+from pathcorr.archive.profiles import encode as encode_profiles
 from pathcorr.archive.store import COMPLETE, INCOMPLETE, ArchiveStore, Node, check_name, jsonable
 from pathcorr.cell.model import Cell
 from pathcorr.correction.pipeline import Features, PointCorrections, RawRun
@@ -113,7 +116,10 @@ class RunRecord:
     ``T_wobj_tcp`` (N, 4, 4) reported sensor-TCP poses at the triggers (nominal wobj frame,
     m); ``trigger_time`` (N,) s; ``motion_time`` s; ``profiles`` (N, n, 2) [y, z] m in the
     sensor frame, or None when not kept; ``corrections`` features, quality, robot offsets
-    and eq. 7/8 corrections (None for a raw run); ``results`` later stages' named results.
+    and eq. 7/8 corrections (None for a raw run); ``results`` later stages' named results;
+    ``profile_step`` the resolution (m) the profiles are stored at (scaled integers,
+    :mod:`pathcorr.archive.profiles`; None: float64 as they are). Read back, ``profiles`` is
+    None also when they were pruned (``profiles_pruned``: when).
     """
 
     run_id: str
@@ -130,6 +136,8 @@ class RunRecord:
     software: Mapping[str, Any] = field(default_factory=software_versions)
     settings: Mapping[str, Any] = field(default_factory=dict)
     results: Mapping[str, Result] = field(default_factory=dict)
+    profile_step: float | None = PROFILE_STEP
+    profiles_pruned: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "time", utc_time(self.time))
@@ -147,23 +155,6 @@ class RunRecord:
         if self.profiles is None:
             raise ArchiveError(f"run {self.run_id!r} was archived without profiles")
         return RawRun(self.profiles, self.T_wobj_tcp, self.trigger_time, self.motion_time)
-
-
-@dataclass(frozen=True)
-class RunInfo:
-    """One line of the run listing, from the run's metadata alone.
-
-    ``status`` complete / incomplete / damaged (``problem`` says why); ``summary`` of the
-    eq. 8 corrections (see :func:`correction_summary`) or None.
-    """
-
-    run_id: str
-    status: str
-    time: str | None
-    workobject_id: str | None
-    points: int | None
-    summary: Mapping[str, Any] | None
-    problem: str
 
 
 def correction_summary(eq8: np.ndarray) -> dict[str, Any]:
@@ -313,7 +304,10 @@ def _run_node(rec: RunRecord) -> tuple[Node, dict[str, Node]]:
         "settings": jsonable(rec.settings, f"{what}: settings"),
     }
     if rec.profiles is not None:
-        a["profiles"] = _shaped(rec.profiles, (n, None, 2), f"{what}: profiles")
+        stored, extra = encode_profiles(_shaped(rec.profiles, (n, None, 2), f"{what}: profiles"),
+                                        rec.profile_step)
+        a |= stored
+        attrs |= extra
     c = rec.corrections
     if c is not None:
         f = c.features
@@ -333,7 +327,7 @@ def _run_node(rec: RunRecord) -> tuple[Node, dict[str, Node]]:
     return Node(a, attrs), results
 
 
-def _run_from_node(node: Node, results: Mapping[str, Result]) -> RunRecord:
+def _run_from_node(node: Node, results: Mapping[str, Result], pruned: str | None = None) -> RunRecord:
     a, at = node.arrays, node.attrs
     corrections = None
     if "eq8" in a:
@@ -341,9 +335,9 @@ def _run_from_node(node: Node, results: Mapping[str, Result]) -> RunRecord:
         corrections = PointCorrections(features, a["robot_offset"], a["eq7"], a["eq8"], a["R_wobj_train"],
                                        a.get("observed"), a.get("range_ratio"))
     return RunRecord(at["run_id"], at["time"], at["workobject_id"], tuple(at["point_names"]),
-                     a["T_wobj_tcp"], a["trigger_time"], at["motion_time"], a.get("profiles"),
+                     a["T_wobj_tcp"], a["trigger_time"], at["motion_time"], decode_profiles(a, at),
                      corrections, at["training_id"], at["cell_id"], at["software"], at["settings"],
-                     dict(results))
+                     dict(results), at.get("profile_step"), pruned)
 
 
 def _run_path(archive: ArchiveStore, run_id: str, known: bool = True) -> str:
@@ -386,9 +380,9 @@ def read_run(archive: ArchiveStore, run_id: str, profiles: bool = True, results:
     Results whose writer did not finish are left out; a damaged one raises.
     """
     path = _run_path(archive, run_id)
-    node = archive.read_node(path, skip=() if profiles else ("profiles",))
+    node = archive.read_node(path, skip=() if profiles else PROFILE_ARRAYS)
     try:
-        return _run_from_node(node, _results(archive, path) if results else {})
+        return _run_from_node(node, _results(archive, path) if results else {}, node.pruned)
     except _MALFORMED as exc:
         raise _malformed(archive, path, exc) from exc
 
@@ -396,11 +390,11 @@ def read_run(archive: ArchiveStore, run_id: str, profiles: bool = True, results:
 def read_runs(archive: ArchiveStore, run_ids: Iterable[str], profiles: bool = False) -> tuple[RunRecord, ...]:
     """Many runs read concurrently (default without profiles; no results), in the given order."""
     paths = [f"runs/{check_name(r, 'run id')}" for r in run_ids]
-    nodes = archive.read_nodes(paths, skip=() if profiles else ("profiles",))
+    nodes = archive.read_nodes(paths, skip=() if profiles else PROFILE_ARRAYS)
     out = []
     for path, node in zip(paths, nodes, strict=True):
         try:
-            out.append(_run_from_node(node, {}))
+            out.append(_run_from_node(node, {}, node.pruned))
         except _MALFORMED as exc:
             raise _malformed(archive, path, exc) from exc
     return tuple(out)
@@ -422,21 +416,3 @@ def add_result(archive: ArchiveStore, run_id: str, name: str, result: Result) ->
     path = _run_path(archive, run_id)
     archive.complete_head(archive.head(path), path)
     archive.write_node(f"{path}/results/{check_name(name, 'result name')}", result)
-
-
-def list_runs(archive: ArchiveStore) -> tuple[RunInfo, ...]:
-    """Every run in the archive, complete or not, by time then id."""
-    infos = []
-    for h in archive.heads("runs"):
-        names = h.attrs.get("point_names")
-        infos.append(RunInfo(h.name, h.status, h.attrs.get("time"), h.attrs.get("workobject_id"),
-                             len(names) if isinstance(names, list) else None, h.attrs.get("summary"),
-                             h.problem))
-
-    def key(i: RunInfo) -> tuple[datetime, str]:
-        try:
-            return datetime.fromisoformat(utc_time(i.time or "")), i.run_id
-        except ArchiveError:  # no readable time: a damaged run, listed first
-            return datetime.min.replace(tzinfo=UTC), i.run_id
-
-    return tuple(sorted(infos, key=key))

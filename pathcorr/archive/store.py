@@ -5,9 +5,9 @@ written once and never changed afterwards (docs/archive.md):
 
 1. *claim*: the group's ``zarr.json`` is created exclusively, carrying a random writer token
    that is read back, so two writers can never both own one node;
-2. the arrays' metadata, then their chunks, are written (concurrently; an uncompressed
-   array's ``zarr.json`` and its one chunk go straight to the store, byte for byte what
-   zarr writes, which costs a fraction of zarr's array machinery);
+2. the arrays' metadata, then their chunks, are written (an array's ``zarr.json`` and its
+   one chunk, raw or blosc-compressed, go straight to the store, byte for byte what zarr
+   writes for an uncompressed one, which costs a fraction of zarr's array machinery);
 3. child nodes, each complete on its own, are written;
 4. *complete*: the group's ``zarr.json`` is replaced in one write by one that also holds the
    completion record ``pathcorr_complete``: per array its shape, dtype and CRC-32, the CRC-32
@@ -33,7 +33,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import zarr.api.asynchronous as za
 from zarr.abc.store import Store
 from zarr.core.buffer import Buffer, default_buffer_prototype
 from zarr.core.sync import sync
@@ -41,7 +40,7 @@ from zarr.storage import FsspecStore, LocalStore
 
 from pathcorr.errors import ArchiveError, unknown_choice
 
-from .arrays import array_metadata, chunk_key, compressed, crc, decode_raw, metadata_doc, prepare
+from .arrays import chunk_key, crc, decode_raw, encode_chunk, metadata_doc, prepare
 from .integrity import (
     COMPLETE_ATTR,
     FORMAT_ATTR,
@@ -51,6 +50,7 @@ from .integrity import (
     earlier_claim,
     record_problem,
     sweep_partials,
+    upgrade_root,
     version_problem,
 )
 from .nodes import (
@@ -177,7 +177,7 @@ class ArchiveStore:
                     break
         if problem is not None:
             return Head(path, DAMAGED, user, problem=problem)
-        return Head(path, COMPLETE, user, record["arrays"])
+        return Head(path, COMPLETE, user, record["arrays"], pruned=record.get("pruned"))
 
     async def _heads(self, parent: str) -> tuple[Head, ...]:
         names = sorted(set(await self._entries(parent)))
@@ -205,26 +205,19 @@ class ArchiveStore:
                                    + unknown_choice("array", name, tuple(head.arrays)))
         selected = tuple(n for n in selected if n not in skip)
         specs = head.arrays
-        raw = [n for n in selected if not compressed(specs[n]["shape"], np.dtype(specs[n]["dtype"]))]
-        keys = [k for n in raw
+        keys = [k for n in selected
                 for k in (_key(f"{path}/{n}"), chunk_key(f"{path}/{n}", len(specs[n]["shape"])))]
         got = iter(await self._get_many(keys))
-        docs = {n: (next(got), next(got)) for n in raw}
-        arrays = await asyncio.gather(*(self._read_array(path, n, head.arrays[n], docs.get(n))
-                                        for n in selected))
-        return Node(dict(zip(selected, arrays, strict=True)), head.attrs)
+        arrays = [self._read_array(path, n, specs[n], (next(got), next(got))) for n in selected]
+        return Node(dict(zip(selected, arrays, strict=True)), head.attrs,
+                    (head.pruned or {}).get("time"))
 
-    async def _read_array(self, path: str, name: str, spec: Mapping[str, Any],
-                          raw: tuple[Buffer | None, Buffer | None] | None) -> np.ndarray:
-        """One array: decoded from its ``raw`` (metadata, chunk) when uncompressed, else by zarr."""
+    def _read_array(self, path: str, name: str, spec: Mapping[str, Any],
+                          raw: tuple[Buffer | None, Buffer | None]) -> np.ndarray:
+        """One array, decoded from its ``raw`` (metadata document, chunk)."""
         try:
             dtype = np.dtype(spec["dtype"]).newbyteorder("<")
-            if raw is None:
-                arr = await za.open_array(store=self._store, path=f"{path}/{name}", mode="r",
-                                          zarr_format=3)
-                a = np.asarray(await arr.getitem(...))
-            else:
-                a = decode_raw(*raw, tuple(spec["shape"]), dtype)
+            a = decode_raw(*raw, tuple(spec["shape"]), dtype)
         except _ERRORS as exc:
             raise ArchiveError(f"{self.label}: {path}: array {name!r} is unreadable "
                                f"({type(exc).__name__}: {exc})") from exc
@@ -343,21 +336,12 @@ class ArchiveStore:
                 with contextlib.suppress(OSError):
                     os.rmdir(self._store.root / path)
             return other
-        packed = {n: a for n, a in arrays.items() if compressed(a.shape, a.dtype)}
-        if packed:
-            nodes = {f"{path}/{n}": array_metadata(a) for n, a in packed.items()}
-            made = {k: v async for k, v in za.create_hierarchy(store=self._store, nodes=nodes)}
-            await asyncio.gather(*(
-                made[f"{path}/{n}"].with_config({"write_empty_chunks": True}).setitem(..., a)
-                for n, a in packed.items()
-            ))
-        # Uncompressed arrays (nearly all): zarr's metadata document, then the chunk as the
-        # ``bytes`` codec makes it (the C-ordered little-endian bytes), written directly.
-        raw = {n: a for n, a in arrays.items() if n not in packed}
+        # zarr's metadata documents, then the chunks as the codecs make them (the C-ordered
+        # little-endian bytes, blosc-compressed if large), written directly.
         await self._set_many([(_key(f"{path}/{n}"), metadata_doc(a.shape, a.dtype.name))
-                              for n, a in raw.items()]
-                             + [(chunk_key(f"{path}/{n}", a.ndim), a.tobytes())
-                                for n, a in raw.items() if a.size])
+                              for n, a in arrays.items()]
+                             + [(chunk_key(f"{path}/{n}", a.ndim), encode_chunk(a))
+                                for n, a in arrays.items() if a.size])
         await asyncio.gather(*(self._write(f"{path}/{rel}", {"": part})
                                for rel, part in parts.items() if rel))
         specs = {n: {"shape": list(a.shape), "dtype": a.dtype.name, "crc32": crc(a)}
@@ -435,5 +419,6 @@ def open_archive(url: str | Path | Store, mode: str = "r") -> ArchiveStore:
     except _ERRORS as exc:
         raise ArchiveError(f"{archive.label}: cannot open ({type(exc).__name__}: {exc})") from exc
     if mode == "a":
+        sync(upgrade_root(store))
         archive.sweep()
     return archive

@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pathcorr.archive.records import Result, RunInfo, RunRecord
+from pathcorr.archive.listing import RunInfo
+from pathcorr.archive.records import Result, RunRecord
 from pathcorr.archive.store import COMPLETE
 from pathcorr.geometry import DOF_NAMES, correction_to_mm_deg
 from pathcorr.texttables import table
@@ -39,15 +40,41 @@ def summary_cells(summary: dict | None, points: int | None) -> list[str]:
             fmt("max_translation", mm), fmt("rms_rotation", deg), fmt("max_rotation", deg)]
 
 
+def profiles_cell(info: RunInfo) -> str:
+    """Whether a listed run still holds its profiles: ``yes``, ``pruned <date>``, ``no``, ``-``."""
+    if info.profiles is None:
+        return "-"
+    if info.profiles:
+        return "yes"
+    return f"pruned {info.pruned[:10]}" if info.pruned else "no"
+
+
+def usage_text(where: str, usage) -> str:
+    """``runs du``: bytes per kind (:class:`pathcorr.archive.retention.DiskUsage`), per run."""
+    kinds = [k for k in usage.bytes if usage.files[k]]
+    disk, runs = usage.disk, max(usage.runs, 1)
+
+    def row(kind: str, files: int, size: int, on_disk: int | None) -> list[object]:
+        return [kind, files, f"{size / 1e6:.3f}", "-" if on_disk is None else f"{on_disk / 1e6:.3f}",
+                f"{size / runs / 1e3:.1f}", "-" if on_disk is None else f"{on_disk / runs / 1e3:.1f}"]
+
+    rows = [row(k, usage.files[k], usage.bytes[k], None if disk is None else disk[k]) for k in kinds]
+    rows.append(row("total", sum(usage.files.values()), sum(usage.bytes.values()),
+                    None if disk is None else sum(disk.values())))
+    return (f"{where}: {usage.runs} runs\n"
+            + table(["kind", "files", "bytes [MB]", "on disk [MB]", "bytes per run [kB]",
+                     "on disk per run [kB]"], rows))
+
+
 def runs_listing(where: str, infos: Sequence[RunInfo]) -> str:
     """``runs list``: one line per run (time, work object, status, eq. 8 summary), then why
     each run that is not complete is not."""
     if not infos:
         return f"{where}: no runs"
     rows = [[i.run_id, i.time or "-", i.workobject_id or "-", "-" if i.points is None else i.points,
-             i.status, *summary_cells(i.summary, i.points)] for i in infos]
+             i.status, *summary_cells(i.summary, i.points), profiles_cell(i)] for i in infos]
     lines = [table(["run", "time (UTC)", "work object", "points", "status", "eq. 8 corrected",
-                    "RMS [mm]", "max [mm]", "RMS [deg]", "max [deg]"], rows)]
+                    "RMS [mm]", "max [mm]", "RMS [deg]", "max [deg]", "profiles"], rows)]
     lines += [f"{i.run_id}: {i.status}: {i.problem}" for i in infos if i.status != COMPLETE]
     return "\n".join(lines)
 

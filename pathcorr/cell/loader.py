@@ -383,6 +383,8 @@ def _interface(t: Table) -> InterfaceConfig:
         max_packet_bytes=t.integer("max_packet_bytes", default=65536, minimum=266),
         idle_timeout=t.number("idle_timeout_s", default=30.0, positive=True),
         allow=t.strings("allow", default=[]),
+        runs_in_memory=t.integer("runs_in_memory", default=8, minimum=1),
+        prune_profiles_after_days=t.number("prune_profiles_after_days", default=0.0, minimum=0.0),
     )
     t.done()
     return out

@@ -251,7 +251,12 @@ class SimulationConfig:
 
 @dataclass(frozen=True)
 class InterfaceConfig:
-    """The robot interface: transport and its safe defaults."""
+    """The robot interface: transport and its safe defaults.
+
+    ``runs_in_memory``: finished runs a server keeps in memory (older ones are served from
+    the archive); ``prune_profiles_after_days``: a serving station drops archived runs'
+    profiles after this many days (0: never; :mod:`pathcorr.archive.retention`).
+    """
 
     transport: str = "tcp"
     host: str = "127.0.0.1"
@@ -261,6 +266,8 @@ class InterfaceConfig:
     max_packet_bytes: int = 65536
     idle_timeout: float = 30.0
     allow: tuple[str, ...] = ()
+    runs_in_memory: int = 8
+    prune_profiles_after_days: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -126,6 +126,31 @@ def runs_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def runs_prune(args: argparse.Namespace) -> int:
+    from datetime import UTC, datetime, timedelta
+
+    from pathcorr.archive import open_archive
+    from pathcorr.archive.retention import prune_profiles
+
+    report = prune_profiles(open_archive(args.archive, mode="a"), timedelta(days=args.profiles_older_than),
+                            datetime.now(UTC))
+    print(f"{args.archive}: profiles pruned from {len(report.pruned)} runs "
+          f"({report.bytes_freed / 1e6:.1f} MB); {report.without} older runs had none, "
+          f"{report.kept} newer kept theirs")
+    for run_id, why in report.passed_over:
+        print(f"{run_id}: passed over: {why}")
+    return 0
+
+
+def runs_du(args: argparse.Namespace) -> int:
+    from pathcorr.archive import open_archive
+    from pathcorr.archive.retention import disk_usage
+    from pathcorr.archive.summaries import usage_text
+
+    print(usage_text(args.archive, disk_usage(open_archive(args.archive))))
+    return 0
+
+
 def runs_show(args: argparse.Namespace) -> int:
     from pathcorr.archive import open_archive, read_run, read_training
     from pathcorr.archive.summaries import run_detail
@@ -205,17 +230,22 @@ def serve(args: argparse.Namespace) -> int:
     cell = load_cell(args.cell)
     iface = cell.interface
     device = args.serial or (iface.serial_device if iface.transport == "serial" else "")
-    on_run, archive = None, _archive_path(args, cell)
+    recorder, archive = None, _archive_path(args, cell)
     if archive is not None:
+        from datetime import timedelta
         from pathlib import Path
 
         from pathcorr.archive import open_archive
         from pathcorr.archive.recorder import StationArchive
 
-        on_run = StationArchive(open_archive(archive, mode="a"), cell,
-                                Path(cell.source).read_text(encoding="utf-8")).record
+        days = iface.prune_profiles_after_days
+        recorder = StationArchive(open_archive(archive, mode="a"), cell,
+                                  Path(cell.source).read_text(encoding="utf-8"),
+                                  prune_after=timedelta(days=days) if days > 0 else None)
         print(f"pathcorr serve: archiving trainings and runs in {archive}", flush=True)
-    station = Station(cell, SimulatedSensor(cell, args.seed), on_run=on_run)
+    station = Station(cell, SimulatedSensor(cell, args.seed), on_run=recorder and recorder.record,
+                      first_run_id=recorder.next_run_id if recorder else 1,
+                      archived_run=recorder and recorder.find_run)
     return run_server(station, iface, args.host or iface.host, iface.port if args.port is None else args.port,
                       device, announce=lambda line: print(f"pathcorr serve: listening on {line}", flush=True))
 

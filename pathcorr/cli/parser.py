@@ -37,6 +37,17 @@ def _seconds(text: str) -> float:
     return value
 
 
+def _days(text: str) -> float:
+    """An argparse type: a finite number of days >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of days, got {text!r}") from None
+    if not (value >= 0.0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number of days >= 0, got {text}")
+    return value
+
+
 SEED = _integer(0, 2**63 - 1)
 PORT = _integer(0, 65535)
 
@@ -77,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--json", default=None, metavar="FILE", help="also write the run as JSON")
     _archive_options(run, "archive the cell, the training and the run")
     run.set_defaults(func=commands.run)
-    runs = sub.add_parser("runs", help="list or show the runs of an archive").add_subparsers(
+    runs = sub.add_parser("runs", help="list, show, prune or measure the runs of an archive").add_subparsers(
         dest="action", required=True, metavar="ACTION"
     )
     runs_list = runs.add_parser("list", help="one line per run: time, work object, status, eq. 8 summary")
@@ -87,6 +98,15 @@ def build_parser() -> argparse.ArgumentParser:
     runs_show.add_argument("archive", metavar="ARCHIVE", help="archive directory or store URL")
     runs_show.add_argument("run", metavar="RUN", help="run id (see 'runs list')")
     runs_show.set_defaults(func=commands.runs_show)
+    prune = runs.add_parser("prune", help="drop the profiles of old runs; their features, poses and "
+                            "results stay (recompute still works); crash-safe")
+    prune.add_argument("archive", metavar="ARCHIVE", help="archive directory or store URL")
+    prune.add_argument("--profiles-older-than", type=_days, required=True, metavar="DAYS",
+                       help="prune the profiles of runs older than DAYS (0: every run)")
+    prune.set_defaults(func=commands.runs_prune)
+    du = runs.add_parser("du", help="the archive's size by kind (profiles, run data, results, ...)")
+    du.add_argument("archive", metavar="ARCHIVE", help="archive directory or store URL")
+    du.set_defaults(func=commands.runs_du)
     rec = sub.add_parser(
         "recompute", help="recompute the corrections of archived runs with another training or settings",
         description="Recompute eq. 7/8, the joint estimate and the correction tables of archived runs from "

@@ -9,6 +9,7 @@ answering correction requests from the last finished run. Profiles come from a
 from __future__ import annotations
 
 import logging
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -16,6 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from estimation import EstimationSettings
+from pathcorr.archive.profiles import as_stored
 from pathcorr.cell.model import Cell
 from pathcorr.correction.configuration_check import CONFIG_CHANGED, changed_points
 from pathcorr.correction.isolation import point_failure
@@ -67,8 +69,15 @@ class Station:
     """
 
     def __init__(self, cell: Cell, sensor: SensorSource, settings: EstimationSettings | None = None,
-                 on_run: Callable[[tuple[PointTraining, ...], RunResult], object] | None = None) -> None:
-        """``on_run(trainings, result)`` is called after every finished run (the archive)."""
+                 on_run: Callable[[tuple[PointTraining, ...], RunResult], object] | None = None,
+                 first_run_id: int = 1, archived_run: Callable[[str], object | None] | None = None) -> None:
+        """``on_run(trainings, result)`` is called after every finished run (the archive).
+
+        Memory stays bounded: ``runs`` keeps the last ``cell.interface.runs_in_memory``
+        finished runs. Run ids count on from ``first_run_id`` (a server on an archive starts
+        after its last run); ``archived_run(workobject)`` finds a run no longer in memory (an
+        object with ``run_id``, ``workobject``, ``tables``; None: none), see :meth:`finished_run`.
+        """
         self.cell = cell
         self.sensor = sensor
         self.on_run = on_run
@@ -78,7 +87,9 @@ class Station:
         self.trained_configurations: list[Configuration | None] = [None] * len(cell.measurement.points)
         self.untrained: dict[int, str] = {}
         """Points whose training failed, with the reason (they are failed in every run)."""
-        self.runs: list[RunResult] = []
+        self.runs: deque[RunResult] = deque(maxlen=cell.interface.runs_in_memory)
+        self.next_run_id = first_run_id
+        self.archived_run = archived_run
         self._training: _Collecting | None = None
         self._run: _Collecting | None = None
         self._models: tuple[CorrectionModel, np.ndarray] | None = None
@@ -172,7 +183,7 @@ class Station:
         if missing:
             raise OutOfOrderError(f"points not trained yet: {', '.join(missing[:8])}")
         self._run = _Collecting(workobject=workobject)
-        return len(self.runs) + 1
+        return self.next_run_id
 
     def measure_point(self, point: int, T_wobj_tcp_reported: np.ndarray, trigger: int,
                       configuration: Configuration | None = None) -> None:
@@ -219,7 +230,7 @@ class Station:
             run.reported.setdefault(i, points[i].T_wobj_tcp.copy())
             run.triggers.setdefault(i, 0)
         triggers = np.array([run.triggers[i] for i in range(len(points))])
-        profiles = self.sensor.run_profiles(triggers)
+        profiles = as_stored(self.sensor.run_profiles(triggers))  # at the resolution the archive keeps
         reported = np.stack([run.reported[i] for i in range(len(points))])
         changed = changed_points(self.trained_configurations,
                                  [run.configurations.get(i) for i in range(len(points))])
@@ -227,7 +238,8 @@ class Station:
         model, cov = self.correction_models()
         last = self.runs[-1].tables if self.runs else None
         plan = self.planning()
-        result = process_run(self.cell, model, cov, profiles, reported, run_id=len(self.runs) + 1,
+        run_id, self.next_run_id = self.next_run_id, self.next_run_id + 1  # a failed run uses its id up
+        result = process_run(self.cell, model, cov, profiles, reported, run_id=run_id,
                              workobject=run.workobject, settings=self.settings,
                              distribute=lambda est: distribute(plan, est, last), prior_for=self._prior,
                              failed={**changed, **run.failed, **self.untrained})
@@ -244,3 +256,13 @@ class Station:
         if not self.runs:
             raise NoRunError("no finished measurement run yet")
         return self.runs[-1]
+
+    def finished_run(self, workobject: str = ""):
+        """The latest finished run (of ``workobject``, if given): from memory, else, for a named
+        work object, from the archive (``archived_run``); None if there is none."""
+        for run in reversed(self.runs):
+            if not workobject or run.workobject == workobject:
+                return run
+        if workobject and self.archived_run is not None:
+            return self.archived_run(workobject)
+        return None

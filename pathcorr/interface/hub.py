@@ -355,9 +355,9 @@ class Hub:
                              f"corrections of run {run_id} ({latest_wobj}) are being computed")
             if state == m.RunState.FAILED:
                 raise refuse(ErrorCode.NO_RUN, f"run {run_id} ({latest_wobj}) failed: {self.failure}")
-        for run in reversed(self.station.runs):
-            if not workobject or run.workobject == workobject:
-                return run
+        run = self.station.finished_run(workobject)  # older runs: from the archive
+        if run is not None:
+            return run
         raise refuse(ErrorCode.NO_RUN, f"no finished run of {workobject!r}" if workobject
                      else "no finished measurement run yet")
 
