@@ -14,7 +14,7 @@ and ``prune_after`` drops the profiles of runs older than that as new runs come 
 from __future__ import annotations
 
 import re
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
@@ -39,6 +39,9 @@ from pathcorr.correction.training import PointTraining
 
 _STATION_RUN = re.compile(r"Z-(\d+)$")
 """A served run's id ends in ``Z-<station run number>``."""
+INDEX_RUNS = 100_000
+"""Work objects :meth:`StationArchive.find_run` finds without reading the archive (newest
+first; ~20 MB at most): older ones are looked for run by run."""
 
 
 @dataclass(frozen=True)
@@ -70,24 +73,46 @@ class StationArchive:
         numbers = [int(m.group(1)) for m in map(_STATION_RUN.search, names) if m]
         self.next_run_id = max(numbers, default=0) + 1
         """The station's first run number: one after the archive's largest."""
+        served = sorted(n for n in names if _STATION_RUN.search(n))
+        self._index: OrderedDict[str, str] = OrderedDict()  # work object -> its newest served run
+        self._indexed_all = len(served) <= INDEX_RUNS
+        first = served[-INDEX_RUNS:][0] if served else ""
+        for head in archive.heads("runs") if served else ():  # by name: oldest first
+            if head.status == COMPLETE and _STATION_RUN.search(head.name) and head.name >= first:
+                self._remember(head.attrs.get("workobject_id"), head.name)
         self.prune_after = prune_after
         self._to_prune: deque[tuple[datetime, str]] = deque()
         if prune_after is not None:
             prune_profiles(archive, prune_after, clock())
 
+    def _remember(self, workobject: str, run_id: str) -> None:
+        self._index[workobject] = run_id
+        self._index.move_to_end(workobject)
+        if len(self._index) > INDEX_RUNS:
+            self._index.popitem(last=False)
+            self._indexed_all = False
+
+    def _read_run(self, name: str, workobject: str) -> ArchivedRun:
+        result = self.archive.read_node(f"runs/{name}/results/{PIPELINE}")
+        return ArchivedRun(int(_STATION_RUN.search(name).group(1)), workobject, read_tables(result), name)
+
     def find_run(self, workobject: str) -> ArchivedRun | None:
         """The newest complete served run of ``workobject`` with its tables, or None.
 
-        Scans the served runs newest first, one group document each (~0.1 ms): a work object
-        many runs back costs that many reads."""
-        names = sorted((n for n in sync(self.archive._entries("runs")) if _STATION_RUN.search(n)),
-                       reverse=True)
+        From the index of the newest :data:`INDEX_RUNS` work objects (one result read); beyond
+        it, the older served runs are scanned newest first, one group document each."""
+        if workobject in self._index:
+            return self._read_run(self._index[workobject], workobject)
+        if self._indexed_all:
+            return None
+        oldest = min(self._index.values(), default="~")
+        names = sorted((n for n in sync(self.archive._entries("runs"))
+                        if _STATION_RUN.search(n) and n < oldest), reverse=True)
         for name in names:
             head = self.archive.head(f"runs/{name}")
             if head is None or head.status != COMPLETE or head.attrs.get("workobject_id") != workobject:
                 continue
-            result = self.archive.read_node(f"runs/{name}/results/{PIPELINE}")
-            return ArchivedRun(int(_STATION_RUN.search(name).group(1)), workobject, read_tables(result), name)
+            return self._read_run(name, workobject)
         return None
 
     def _prune_due(self, now: datetime) -> None:
@@ -117,6 +142,7 @@ class StationArchive:
                                               previous_run=self.previous_run,
                                               consistency=result.consistency)}))
         self.previous_run = run_id
+        self._remember(result.workobject, run_id)
         if self.prune_after is not None:
             self._to_prune.append((now, run_id))
             self._prune_due(now)
