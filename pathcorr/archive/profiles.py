@@ -73,7 +73,7 @@ def _fan(y: np.ndarray, z: np.ndarray, z_stored: np.ndarray, step: float) -> lis
     cols = np.flatnonzero(ok.any(axis=0))
     if len(cols) < 2:
         return None
-    per_col = np.array([np.median(slope[ok[:, j], j]) for j in cols])
+    per_col = np.nanmedian(np.where(ok, slope, np.nan)[:, cols], axis=0)
     b, a = (float(f"{v:.12g}") for v in np.polyfit(cols.astype(float), per_col, 1))  # the same fan
     y_back = z_stored * (a + b * np.arange(y.shape[1]))
     err = np.abs(y_back - y)[np.isfinite(y)]
