@@ -29,6 +29,7 @@ NOISY = {
     640: SensorSpec(fov_width=0.025, n_points=640, noise_sigma=2e-5, outlier_fraction=0.02,
                     dropout_fraction=0.05),
 }
+AVAILABILITY = {2048: 0.99, 640: 0.965}
 ROLL = {"step": 0.0, "lap": 0.0, "fillet": -math.radians(30.0), "vgroove": 0.0}
 """The fillet is measured looking into the corner's open side (see docs/sensor.md)."""
 
@@ -52,7 +53,12 @@ def test_noisy_accuracy_over_1000_poses(kind, n_points):
     profiles = simulate_profiles(T, section, spec, np.random.default_rng(3))
     batch = extract_batch(profiles, kind)
     truth = _truth(T, section)
-    assert batch.ok.mean() >= 0.99, set(r for r in batch.reason if r)
+    # 640 points over 25 mm (39 um spacing): 1.4-3 % of the step, lap and V-groove profiles
+    # are honestly refused (a hidden corner with two or more rays lost right after it, whose
+    # worst-case error exceeds 0.1 mm; short bevels whose apex has a predicted sigma above
+    # 0.02 mm; short bases whose angle sigma exceeds 0.1 deg); before those gates they came
+    # back ok with errors up to 0.15 mm
+    assert batch.ok.mean() >= AVAILABILITY[n_points], set(r for r in batch.reason if r)
     ok = batch.ok
     pivot = np.linalg.norm(batch.values[ok, :2] - truth[ok, :2], axis=1)
     angle = np.degrees(batch.values[ok, 2] - truth[ok, 2])

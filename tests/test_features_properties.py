@@ -17,6 +17,14 @@ from pathcorr.sensor import (
 
 SPEC = SensorSpec(noise_sigma=2e-5, outlier_fraction=0.02, dropout_fraction=0.05)
 ROLL = {"step": 0.0, "lap": 0.0, "vgroove": 0.0, "fillet": -math.radians(30.0)}
+GATES = {"max_sigma": 1.0, "max_angle_sigma": 1.0}
+"""Gates that depend on where the profile lies relative to the emitter and camera (a moved
+profile is not one the sensor could have measured): off here, the values must still move."""
+HIDDEN = {"step": {"max_hidden_error": 1.0}, "lap": {"max_hidden_error": 1.0}}
+
+
+def _extract(profile, kind):
+    return extract(profile, kind, **GATES, **HIDDEN.get(kind, {}))
 
 
 def _profile(kind, seed):
@@ -34,8 +42,8 @@ mm = st.floats(-0.01, 0.01)
 @given(kind=kinds, seed=seeds, dy=mm, dz=mm)
 def test_translation_moves_the_pivot_by_the_same_amount(kind, seed, dy, dz):
     profile = _profile(kind, seed)
-    before = extract(profile, kind)
-    after = extract(profile + [dy, dz], kind)
+    before = _extract(profile, kind)
+    after = _extract(profile + [dy, dz], kind)
     assert before.ok and after.ok
     assert np.allclose(after.values[:2], before.values[:2] + [dy, dz], atol=1e-9, rtol=0)
     assert math.isclose(after.values[2], before.values[2], abs_tol=1e-9)
@@ -45,10 +53,10 @@ def test_translation_moves_the_pivot_by_the_same_amount(kind, seed, dy, dz):
 @given(kind=kinds, seed=seeds, phi=st.floats(-0.2, 0.2), cy=mm, cz=mm)
 def test_rotation_in_the_plane_turns_the_angle_by_the_same_amount(kind, seed, phi, cy, cz):
     profile = _profile(kind, seed)
-    before = extract(profile, kind)
+    before = _extract(profile, kind)
     centre = np.array([cy, 0.1 + cz])
     R = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
-    after = extract((profile - centre) @ R.T + centre, kind)
+    after = _extract((profile - centre) @ R.T + centre, kind)
     assert before.ok and after.ok
     assert math.isclose(after.values[2], before.values[2] + phi, abs_tol=1e-9)
     assert np.allclose(after.values[:2], R @ (before.values[:2] - centre) + centre, atol=1e-9,

@@ -47,7 +47,7 @@ def _param_vector(kind: str, params: dict[str, object]) -> tuple[np.ndarray, dic
             raise FeatureError(f"{kind} extraction parameter {name!r} must be an integer")
         if name == "base_side" and value not in (-1.0, 0.0, 1.0):
             raise FeatureError(f"{kind} extraction parameter 'base_side' must be -1, 0 or +1")
-        if name != "base_side" and value < 0.0:
+        if name not in ("base_side", "camera_y") and value < 0.0:
             raise FeatureError(f"{kind} extraction parameter {name!r} must be >= 0")
         full[name] = value
     if full["tukey_c"] <= 0.0 or full["sigma_min"] <= 0.0:
@@ -88,11 +88,13 @@ def extract_batch(profiles: np.ndarray, kind: str, **params: float) -> FeatureBa
     detail = np.empty(n_prof)
     rms = np.empty(n_prof)
     inliers = np.empty(n_prof, dtype=np.int64)
-    run_batch(arr, KIND_CODES[kind], prm, values, code, detail, rms, inliers)
+    quality = np.empty((n_prof, 3))
+    run_batch(arr, KIND_CODES[kind], prm, values, code, detail, rms, inliers, quality)
     reasons = tuple(status.reason(int(c), float(d), full)
                     for c, d in zip(code, detail, strict=True))
     return FeatureBatch(values=values, ok=code == status.OK, reason=reasons, rms=rms,
-                        inliers=inliers)
+                        inliers=inliers, sigma=quality[:, 0], angle_sigma=quality[:, 1],
+                        support=np.nan_to_num(quality[:, 2]).astype(np.int64))
 
 
 def extract(profile: np.ndarray, kind: str, **params: float) -> Feature:

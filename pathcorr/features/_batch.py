@@ -19,7 +19,13 @@ from numba import njit
 from pathcorr.features import status as st
 from pathcorr.features._fit import compact
 from pathcorr.features.fillet import extract_fillet
-from pathcorr.features.params import P_MAX_RMS, P_MIN_POINTS, P_RANGE_MARGIN
+from pathcorr.features.params import (
+    P_MAX_ANGLE_SIGMA,
+    P_MAX_RMS,
+    P_MAX_SIGMA,
+    P_MIN_POINTS,
+    P_RANGE_MARGIN,
+)
 from pathcorr.features.step import extract_step
 from pathcorr.features.vgroove import extract_vgroove
 
@@ -47,10 +53,11 @@ KIND_CODES: dict[str, int] = {"step": 0, "lap": 0, "fillet": 1, "vgroove": 2}
 
 
 @njit(cache=True, error_model="numpy")
-def run_batch(profiles, code, prm, values, status, detail, rms, inliers):
+def run_batch(profiles, code, prm, values, status, detail, rms, inliers, quality):
     """Extract features of ``profiles`` (N, n, 2) with kernel ``code`` and parameters
     ``prm``; fills ``values`` (N, 3) (NaN unless ok), ``status``, ``detail``, ``rms``,
-    ``inliers`` (N,)."""
+    ``inliers`` (N,) and ``quality`` (N, 3): predicted feature-point sigma (m), angle sigma
+    (rad), support (inliers within 1 mm of the feature point); NaN where not computed."""
     n = profiles.shape[1]
     y = np.empty(n)
     z = np.empty(n)
@@ -62,9 +69,12 @@ def run_batch(profiles, code, prm, values, status, detail, rms, inliers):
     lines = np.empty((4, 4))
     cuts = np.empty(4)
     counts = np.empty(4, dtype=np.int64)
-    out = np.empty(3)
+    stats = np.zeros((4, 3))
+    out = np.empty(6)
     for p in range(profiles.shape[0]):
         values[p, :] = math.nan
+        quality[p, :] = math.nan
+        out[3:] = math.nan
         m, y0, z0, ymin, ymax, zmin, zmax = compact(profiles[p], y, z, idx)
         if m < prm[P_MIN_POINTS] or m < 4:
             status[p] = st.TOO_FEW_POINTS
@@ -74,13 +84,13 @@ def run_batch(profiles, code, prm, values, status, detail, rms, inliers):
             continue
         if code == 0:
             s, d, r, k = extract_step(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks,
-                                  lines, cuts, counts, out)
+                                  lines, cuts, counts, stats, out)
         elif code == 1:
             s, d, r, k = extract_fillet(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks,
-                                    lines, cuts, counts, out)
+                                    lines, cuts, counts, stats, out)
         else:
             s, d, r, k = extract_vgroove(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks,
-                                     lines, cuts, counts, out)
+                                     lines, cuts, counts, stats, out)
         if s == st.OK and r > prm[P_MAX_RMS]:
             s = st.BAD_RESIDUAL
             d = r
@@ -89,6 +99,15 @@ def run_batch(profiles, code, prm, values, status, detail, rms, inliers):
             if beyond > prm[P_RANGE_MARGIN]:
                 s = st.OUT_OF_RANGE
                 d = beyond
+        if s == st.OK and out[3] > prm[P_MAX_SIGMA]:
+            s = st.BAD_SIGMA
+            d = out[3]
+        if s == st.OK and out[4] > prm[P_MAX_ANGLE_SIGMA]:
+            s = st.BAD_ANGLE_SIGMA
+            d = out[4]
+        quality[p, 0] = out[3]
+        quality[p, 1] = out[4]
+        quality[p, 2] = out[5]
         if s == st.OK:
             values[p, 0] = out[0]
             values[p, 1] = out[1]

@@ -333,7 +333,7 @@ def segment_fit(y, z, breaks, lines, cuts, counts, n_iter, tukey_c, sigma_min, m
     Each round weights the points around every break by Tukey's biweight of their distance
     to the nearer of its two lines, moves the break to the best two-line split nearby and
     refits both lines from the same prefix sums. Finally every line is refit (unweighted
-    TLS, two passes) to its segment's inliers. ``breaks`` (K+1,) int is updated in place;
+    TLS, twice) to its segment's inliers. ``breaks`` (K+1,) int is updated in place;
     ``lines`` (K, 4) receives the lines, ``cuts`` (K,) each segment's inlier cut-off (m,
     ``tukey_c`` robust scales), ``counts`` (K,) its inliers and ``w[:m]`` the inlier mask
     (1.0 / 0.0). ``buf`` (m,) and ``cum`` (6, m+1) are scratch. Returns (inliers, rms m).
@@ -358,7 +358,9 @@ def segment_fit(y, z, breaks, lines, cuts, counts, n_iter, tukey_c, sigma_min, m
     robust_cuts(y, z, breaks, lines, tukey_c, sigma_min, buf, cuts)
     total = 0
     ss = 0.0
-    for k in range(k_seg):
+    for k in range(k_seg):  # twice: the refit line's own inliers (a mask taken from a line
+        # pulled by points beyond the break would keep them)
+        _inlier_fit(y, z, breaks[k], breaks[k + 1], lines[k], cuts[k], w)
         c, cost = _inlier_fit(y, z, breaks[k], breaks[k + 1], lines[k], cuts[k], w)
         counts[k] = c
         total += c

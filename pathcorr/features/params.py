@@ -18,9 +18,18 @@ Common to every kind:
     fewest inliers every fitted surface needs.
 ``min_inlier_fraction``
     fewest inliers, as a fraction of the valid points.
+``max_sigma`` (m)
+    largest predicted rms error of the feature point (``Feature.sigma``).
+``max_angle_sigma`` (rad)
+    largest predicted standard deviation of the angle (``Feature.angle_sigma``).
 
 Per kind: ``step`` / ``lap``: ``min_height`` (m) smallest step between upper and base
-surface. ``fillet``: ``min_angle`` (rad) smallest angle between base and wall,
+surface, ``max_hidden_error`` (m) largest worst-case pivot error of a hidden corner (it may
+lie anywhere from the last upper sample to where the first base sample's ray, or its sight
+line to the camera, crosses the upper line; the pivot is half a spacing into that interval;
+larger: ``ok=False``), ``camera_y`` (m)
+the camera's position in the laser plane, ``(camera_y, 0)`` in the sensor frame.
+``fillet``: ``min_angle`` (rad) smallest angle between base and wall,
 ``base_side`` (+1 / -1: the base plate lies on the +y / -y side of the root in the profile;
 0: the surface closer to perpendicular to the sensor's z axis), ``max_gap`` (m) largest
 distance from the root to the nearest inlier of either line. ``vgroove``: ``min_depth``
@@ -40,10 +49,12 @@ P_N_ITER = 4
 P_RANGE_MARGIN = 5
 P_MIN_SEG = 6
 P_MIN_INLIER_FRACTION = 7
-P_KIND_A = 8
-P_KIND_B = 9
-P_KIND_C = 10
-N_PARAMS = 11
+P_MAX_SIGMA = 8
+P_MAX_ANGLE_SIGMA = 9
+P_KIND_A = 10
+P_KIND_B = 11
+P_KIND_C = 12
+N_PARAMS = 13
 
 COMMON: dict[str, float] = {
     "min_points": 20.0,
@@ -54,12 +65,14 @@ COMMON: dict[str, float] = {
     "range_margin": 0.002,
     "min_seg_points": 5.0,
     "min_inlier_fraction": 0.5,
+    "max_sigma": 2e-5,
+    "max_angle_sigma": math.radians(0.1),
 }
-"""Defaults shared by every kind, in slot order 0..7."""
+"""Defaults shared by every kind, in slot order 0..9."""
 
 PER_KIND: dict[str, dict[str, float]] = {
-    "step": {"min_height": 3e-4},
-    "lap": {"min_height": 3e-4},
+    "step": {"min_height": 3e-4, "max_hidden_error": 1e-4, "camera_y": 0.035},
+    "lap": {"min_height": 3e-4, "max_hidden_error": 1e-4, "camera_y": 0.035},
     "fillet": {"min_angle": math.radians(15.0), "base_side": 0.0, "max_gap": 0.002},
     "vgroove": {"min_depth": 5e-4, "min_angle": math.radians(15.0)},
 }

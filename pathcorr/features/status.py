@@ -20,6 +20,12 @@ FEW_INLIERS = 7
 OUT_OF_RANGE = 8
 NO_INTERSECTION = 9
 ROOT_GAP = 10
+NOT_CONCAVE = 11
+AMBIGUOUS_ROLE = 12
+WRONG_SIDE = 13
+CORNER_HIDDEN = 14
+BAD_SIGMA = 15
+BAD_ANGLE_SIGMA = 16
 
 
 def reason(code: int, detail: float, params: Mapping[str, float]) -> str:
@@ -54,4 +60,23 @@ def reason(code: int, detail: float, params: Mapping[str, float]) -> str:
     if code == ROOT_GAP:
         return (f"no edge in the field of view: the lines meet {detail * 1e3:.3f} mm from their"
                 f" nearest points > max_gap {params['max_gap'] * 1e3:.3f} mm")
+    if code == NOT_CONCAVE:
+        return ("no edge in the field of view: the two surfaces do not form an inside corner seen"
+                " from the sensor (each must rise towards the sensor from the root)")
+    if code == AMBIGUOUS_ROLE:
+        return (f"base and wall cannot be told apart: both are inclined about equally to the"
+                f" sensor (differ by {math.degrees(detail):.1f} deg); give base_side (+1 / -1)")
+    if code == WRONG_SIDE:
+        return (f"no surface on the base side: the base plate should lie on the"
+                f" {'+' if detail > 0 else '-'}y side of the root (base_side), the fitted lines do"
+                f" not")
+    if code == CORNER_HIDDEN:
+        return (f"corner hidden: rays lost at the corner leave a worst-case pivot error of"
+                f" {detail * 1e3:.3f} mm > max_hidden_error {params['max_hidden_error'] * 1e3:.3f} mm")
+    if code == BAD_SIGMA:
+        return (f"feature point too uncertain: predicted sigma {detail * 1e3:.4f} mm"
+                f" > max_sigma {params['max_sigma'] * 1e3:.4f} mm")
+    if code == BAD_ANGLE_SIGMA:
+        return (f"angle too uncertain: predicted sigma {math.degrees(detail):.3f} deg"
+                f" > max_angle_sigma {math.degrees(params['max_angle_sigma']):.3f} deg")
     return f"unknown status {code}"

@@ -3,14 +3,16 @@
 A robust single line through all points finds the plate tops; the longest run of points
 deeper than ``min_depth`` below it is the groove, split at its best two-line break into the
 two bevels. Four robust lines (top, bevel, bevel, top) then refine the three breaks. The
-apex is exact for noise-free points whatever the root gap hides; the angle is a TLS line
-through the inliers of both plate tops.
+apex is exact for noise-free points whatever the root gap hides; it must lie at least
+``min_depth`` below each plate top's line. The angle is the bisector of the two plate-top
+lines fitted as parallel lines (:func:`_top_angle`), so a height mismatch between the plates does not tilt it.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from pathcorr.features import status as st
@@ -19,6 +21,7 @@ from pathcorr.features._fit import (
     CZ,
     TY,
     TZ,
+    _line_from_moments,
     best_split,
     fit_line,
     folded_angle,
@@ -29,6 +32,7 @@ from pathcorr.features._fit import (
     select,
     sine_between,
 )
+from pathcorr.features._quality import angle_sigma, crossing_sigma, line_moments, support
 from pathcorr.features.params import (
     P_KIND_A,
     P_KIND_B,
@@ -115,10 +119,54 @@ def _clean_bevel(y, z, a, b, line, cut, apex, tukey_c, sigma_min, w, buf):
 
 
 @njit(cache=True, error_model="numpy")
+def _top_angle(y, z, w, breaks, stats):
+    """Angle (rad) of the plate tops: the common direction of two parallel lines, one per
+    top, each through its own inliers' centroid (the major axis of the pooled within-top
+    scatter).
+
+    Not one line through both tops' points: with a height mismatch between the plates (hi-lo)
+    that line tilts by the offset over the tops' distance (0.5 mm over 20 mm: 1.4 deg).
+    ``stats`` (3,) <- (inliers, pooled residual sum of squares, pooled spread) with one degree
+    of freedom more than a single line's.
+    """
+    count = 0.0
+    syy = 0.0
+    szz = 0.0
+    syz = 0.0
+    for a, b in ((breaks[0], breaks[1]), (breaks[3], breaks[4])):
+        sw = 0.0
+        sy = 0.0
+        sz = 0.0
+        for i in range(a, b):
+            sw += w[i]
+            sy += w[i] * y[i]
+            sz += w[i] * z[i]
+        if sw <= 0.0:
+            continue
+        count += sw
+        my = sy / sw
+        mz = sz / sw
+        for i in range(a, b):
+            dy = y[i] - my
+            dz = z[i] - mz
+            syy += w[i] * dy * dy
+            szz += w[i] * dz * dz
+            syz += w[i] * dy * dz
+    line = np.empty(4)
+    _line_from_moments(0.0, 0.0, syy, szz, syz, line)
+    d = math.sqrt(0.25 * (syy - szz) * (syy - szz) + syz * syz)
+    stats[0] = count - 1.0
+    stats[1] = max(0.5 * (syy + szz) - d, 0.0)
+    stats[2] = 0.5 * (syy + szz) + d
+    return folded_angle(line)
+
+
+@njit(cache=True, error_model="numpy")
 def extract_vgroove(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts, counts,
-                 out):
-    """V-groove features of the centred points ``y, z`` [:m] into ``out`` (3,) (apex in
-    profile coordinates, m; top angle, rad). Returns (status, detail, rms, inliers)."""
+                    stats, out):
+    """V-groove features of the centred points ``y, z`` [:m] into ``out`` (6,) (apex in
+    profile coordinates, m; top angle, rad; quality as in :func:`extract_step`). Returns
+    (status, detail, rms, inliers)."""
     n_iter = int(prm[P_N_ITER])
     top = lines[0]
     robust_line(y, z, 0, m, 1, n_iter + 1, prm[P_TUKEY_C], prm[P_SIGMA_MIN], buf, top)
@@ -154,14 +202,19 @@ def extract_vgroove(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts,
     if not intersect(lines[1], lines[2], out):
         return st.NO_INTERSECTION, 0.0, rms, total
     total, rms = _mask_stats(y, z, breaks, lines, w)
-    for i in range(breaks[1], breaks[3]):  # keep the plate tops' inliers only
-        w[i] = 0.0
-    fit_line(y, z, w, 0, m, top)
-    sign = -1.0 if residual(top, -y0, -z0) > 0.0 else 1.0
-    depth = sign * residual(top, out[0], out[1])
+    depth = math.inf
+    for k in (0, 3):  # the apex lies below each plate top, on the side away from the sensor
+        sign = -1.0 if residual(lines[k], -y0, -z0) > 0.0 else 1.0
+        depth = min(depth, sign * residual(lines[k], out[0], out[1]))
     if depth < prm[P_KIND_A]:
         return st.NO_GROOVE, 0.0, rms, total
+    s_min = prm[P_SIGMA_MIN]
+    for k in (1, 2):
+        line_moments(y, z, w, breaks[k], breaks[k + 1], lines[k], stats[k])
+    out[3] = crossing_sigma(lines[1], stats[1], lines[2], stats[2], out[0], out[1], s_min)
+    out[5] = support(y, z, w, m, out[0], out[1])
     out[0] += y0
     out[1] += z0
-    out[2] = folded_angle(top)
+    out[2] = _top_angle(y, z, w, breaks, stats[3])
+    out[4] = angle_sigma(stats[3], s_min)
     return st.OK, 0.0, rms, total
