@@ -6,7 +6,8 @@ Simulates N step profiles (0.02 mm range noise, 2 % outliers, 5 % dropouts, rand
 offsets up to 3 mm, tilts up to 3 deg), then times on one core, best of several runs:
 the compiled batch kernel, the single-profile API in a Python loop, and a baseline
 measured in the same run: a plain ``numpy.polyfit`` of one line per profile. Pivot errors
-are against the simulator's ground truth. The compiled kernel's first call (compile or
+are against the simulator's ground truth; "silent" counts the profiles reported ok with the
+pivot more than 0.1 mm wrong. The compiled kernel's first call (compile or
 cache load) is timed separately.
 """
 
@@ -71,8 +72,10 @@ def main() -> None:
     t_poly = _best_time(lambda: _polyfit_all(profiles), 3)
     err = np.linalg.norm(batch.values[:, :2] - truth[:, :2], axis=1)
     ok = batch.ok
+    silent = int(np.sum(ok & (err > 1e-4)))
     err_text = (f"rms {math.sqrt(np.mean(err[ok] ** 2)) * 1e3:.4f} mm, "
-                f"p99 {np.percentile(err[ok], 99) * 1e3:.4f} mm, ok {ok.mean():.1%}")
+                f"p99 {np.percentile(err[ok], 99) * 1e3:.4f} mm, ok {ok.mean():.1%}, "
+                f"silent (ok, > 0.1 mm) {silent / n:.2%}")
     rows.append(("extract_batch (numba kernel)", t_batch, err_text))
     rows.append(("extract per profile (Python loop)", t_loop, err_text))
     rows.append(("numpy.polyfit, 1 line (baseline)", t_poly, "- (no pivot)"))

@@ -47,13 +47,18 @@ class Features:
     """Feature values of the N correction points of a run.
 
     ``values`` (N, 3) in the sensor frame (m, rad), NaN where ``ok`` is False; ``reason``
-    says why a feature was not found; ``rms`` (N,) fit residual in m.
+    says why a feature was not found; ``rms`` (N,) fit residual in m. ``sigma`` (N,) m and
+    ``angle_sigma`` (N,) rad: the extractor's predicted errors of each feature (NaN where not
+    found; None when not extracted here, e.g. archived features); profiles above the
+    extractor's ``max_sigma`` / ``max_angle_sigma`` are already ``ok=False`` with the reason.
     """
 
     values: np.ndarray
     ok: np.ndarray
     reason: tuple[str, ...]
     rms: np.ndarray
+    sigma: np.ndarray | None = None
+    angle_sigma: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -97,22 +102,42 @@ def _section_kind(cell: Cell, i: int) -> tuple[str, dict]:
     return feature.section.kind, dict(feature.section.params)
 
 
+def extraction_params(cell: Cell, i: int) -> dict[str, float]:
+    """The extraction parameters point ``i``'s cell knows and its profile does not: the
+    camera's position in the laser plane (step, lap: bounds a hidden corner) and the side of
+    the root the base plate lies on in the profile at the nominal pose (fillet: a T-joint's
+    two inside corners look alike; 0 when the base runs nearly along the optical axis)."""
+    kind, params = _section_kind(cell, i)
+    if kind in ("step", "lap"):
+        return {"camera_y": cell.sensor.spec.camera_baseline}
+    if kind != "fillet":
+        return {}
+    p = cell.measurement.points[i]
+    T_wobj_sensor = p.T_wobj_tcp @ np.linalg.inv(cell.sensor.T_sensor_tcp)
+    R_sensor_feature = (np.linalg.inv(T_wobj_sensor) @ p.T_wobj_feature)[:3, :3]
+    across = R_sensor_feature[1, 1] * params.get("side", 1.0)  # profile y of the base's direction
+    return {"base_side": float(np.sign(across)) if abs(across) > 0.3 else 0.0}
+
+
 def extract_features(cell: Cell, profiles: np.ndarray) -> Features:
     """Extract the features of all correction points from their profiles (N, n, 2)."""
     n = len(cell.measurement.points)
     if profiles.shape[0] != n:
         raise TrainingError(f"got {profiles.shape[0]} profiles for {n} correction points")
     values, ok, rms = np.full((n, 3), np.nan), np.zeros(n, bool), np.full(n, np.nan)
+    sigma, angle_sigma = np.full(n, np.nan), np.full(n, np.nan)
     reason = [""] * n
-    kinds: dict[str, list[int]] = {}
+    groups: dict[tuple, list[int]] = {}
     for i in range(n):
-        kinds.setdefault(_section_kind(cell, i)[0], []).append(i)
-    for kind, idx in kinds.items():
-        batch = extract_batch(profiles[idx], kind)
+        key = (_section_kind(cell, i)[0], tuple(sorted(extraction_params(cell, i).items())))
+        groups.setdefault(key, []).append(i)
+    for (kind, params), idx in groups.items():
+        batch = extract_batch(profiles[idx], kind, **dict(params))
         values[idx], ok[idx], rms[idx] = batch.values, batch.ok, batch.rms
+        sigma[idx], angle_sigma[idx] = batch.sigma, batch.angle_sigma
         for j, i in enumerate(idx):
             reason[i] = str(batch.reason[j])
-    return Features(values, ok, tuple(reason), rms)
+    return Features(values, ok, tuple(reason), rms, sigma, angle_sigma)
 
 
 def correct_features(cell: Cell, model: CorrectionModel, features: Features,

@@ -19,7 +19,7 @@ from estimation import EstimationSettings
 from pathcorr.cell.model import Cell
 from pathcorr.correction.configuration_check import CONFIG_CHANGED, changed_points
 from pathcorr.correction.isolation import point_failure
-from pathcorr.correction.pipeline import PriorCache, RunResult, process_run
+from pathcorr.correction.pipeline import PriorCache, RunResult, extraction_params, process_run
 from pathcorr.correction.point_noise import cell_feature_noise, correction_covariances
 from pathcorr.correction.pointwise import CorrectionModel
 from pathcorr.correction.training import PointTraining, train_from_samples
@@ -107,7 +107,7 @@ class Station:
             raise OutOfOrderError("MEASURE_AT outside a training")
         i = self._training.point
         kind = self.cell.workobject.feature(self.cell.measurement.points[i].feature).section.kind
-        feature = extract(self.sensor.training_profile(i, offset), kind)
+        feature = extract(self.sensor.training_profile(i, offset), kind, **extraction_params(self.cell, i))
         self._training.offsets.append(np.asarray(offset, dtype=float))
         self._training.values.append(feature.values)
         self._training.reasons.append(feature.reason)
