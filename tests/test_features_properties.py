@@ -16,7 +16,10 @@ from pathcorr.sensor import (
 )
 
 SPEC = SensorSpec(noise_sigma=2e-5, outlier_fraction=0.02, dropout_fraction=0.05)
-ROLL = {"step": 0.0, "lap": 0.0, "vgroove": 0.0, "fillet": -math.radians(30.0)}
+ROLL = {"step": 0.0, "lap": 0.0, "vgroove": 0.0, "fillet": -math.radians(25.0)}
+"""The fillet seen into its open side; 25 deg, not 30, so that turning the profile by up to
+0.2 rad keeps base and wall 10 deg apart in their inclination to the sensor's y axis (the
+extractor refuses to guess the roles closer than that)."""
 GATES = {"max_sigma": 1.0, "max_angle_sigma": 1.0}
 """Gates that depend on where the profile lies relative to the emitter and camera (a moved
 profile is not one the sensor could have measured): off here, the values must still move."""

@@ -69,6 +69,7 @@ def run_batch(profiles, code, prm, values, status, detail, rms, inliers, quality
     lines = np.empty((4, 4))
     cuts = np.empty(4)
     counts = np.empty(4, dtype=np.int64)
+    moments = np.zeros((4, 2))
     stats = np.zeros((4, 3))
     out = np.empty(6)
     for p in range(profiles.shape[0]):
@@ -84,13 +85,13 @@ def run_batch(profiles, code, prm, values, status, detail, rms, inliers, quality
             continue
         if code == 0:
             s, d, r, k = extract_step(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks,
-                                  lines, cuts, counts, stats, out)
+                                  lines, cuts, counts, moments, stats, out)
         elif code == 1:
             s, d, r, k = extract_fillet(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks,
-                                    lines, cuts, counts, stats, out)
+                                    lines, cuts, counts, moments, stats, out)
         else:
             s, d, r, k = extract_vgroove(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks,
-                                     lines, cuts, counts, stats, out)
+                                     lines, cuts, counts, moments, stats, out)
         if s == st.OK and r > prm[P_MAX_RMS]:
             s = st.BAD_RESIDUAL
             d = r

@@ -327,7 +327,7 @@ _WINDOW = 48
 
 @njit(cache=True, error_model="numpy")
 def segment_fit(y, z, breaks, lines, cuts, counts, n_iter, tukey_c, sigma_min, min_pts, w, buf,
-                cum):
+                cum, moments):
     """Robustly fit K lines to segments ``[breaks[k], breaks[k+1])`` and refine the breaks.
 
     Each round weights the points around every break by Tukey's biweight of their distance
@@ -336,7 +336,9 @@ def segment_fit(y, z, breaks, lines, cuts, counts, n_iter, tukey_c, sigma_min, m
     TLS, twice) to its segment's inliers. ``breaks`` (K+1,) int is updated in place;
     ``lines`` (K, 4) receives the lines, ``cuts`` (K,) each segment's inlier cut-off (m,
     ``tukey_c`` robust scales), ``counts`` (K,) its inliers and ``w[:m]`` the inlier mask
-    (1.0 / 0.0). ``buf`` (m,) and ``cum`` (6, m+1) are scratch. Returns (inliers, rms m).
+    (1.0 / 0.0), ``moments`` (K, 2) each line's residual sum of squares and along-line spread
+(m^2, about its centroid). ``buf`` (m,) and ``cum`` (6, m+1) are scratch. Returns (inliers,
+rms m).
     """
     k_seg = lines.shape[0]
     for k in range(k_seg):  # start from each segment's central half, away from the breaks
@@ -361,8 +363,10 @@ def segment_fit(y, z, breaks, lines, cuts, counts, n_iter, tukey_c, sigma_min, m
     for k in range(k_seg):  # twice: the refit line's own inliers (a mask taken from a line
         # pulled by points beyond the break would keep them)
         _inlier_fit(y, z, breaks[k], breaks[k + 1], lines[k], cuts[k], w)
-        c, cost = _inlier_fit(y, z, breaks[k], breaks[k + 1], lines[k], cuts[k], w)
+        c, cost, spread = _inlier_fit(y, z, breaks[k], breaks[k + 1], lines[k], cuts[k], w)
         counts[k] = c
+        moments[k, 0] = cost
+        moments[k, 1] = spread
         total += c
         ss += cost
     return total, math.sqrt(ss / total) if total > 0 else np.inf
@@ -371,7 +375,8 @@ def segment_fit(y, z, breaks, lines, cuts, counts, n_iter, tukey_c, sigma_min, m
 @njit(cache=True, error_model="numpy", fastmath=_REASSOC)
 def _inlier_fit(y, z, a, b, line, cut, w):
     """Refit ``line`` (unweighted TLS) to the points of ``[a, b)`` within ``cut`` of it; the
-    mask goes to ``w[a:b]``. Returns (inliers, sum of squared distances to the new line).
+    mask goes to ``w[a:b]``. Returns (inliers, sum of squared distances to the new line, spread
+along it about the centroid), m^2.
 
     One pass of raw moments in the centred coordinates: exact to rounding for points on a
     line.
@@ -396,7 +401,7 @@ def _inlier_fit(y, z, a, b, line, cut, w):
         s4 += wz * z[i]
         s5 += wy * z[i]
     if s0 < 1.0:
-        return 0, 0.0
+        return 0, 0.0, 0.0
     my = s1 / s0
     mz = s2 / s0
     syy = s3 - s1 * my
@@ -404,7 +409,7 @@ def _inlier_fit(y, z, a, b, line, cut, w):
     syz = s5 - s1 * mz
     _line_from_moments(my, mz, syy, szz, syz, line)
     d = math.sqrt(0.25 * (syy - szz) * (syy - szz) + syz * syz)
-    return int(s0 + 0.5), max(0.5 * (syy + szz) - d, 0.0)
+    return int(s0 + 0.5), max(0.5 * (syy + szz) - d, 0.0), 0.5 * (syy + szz) + d
 
 
 @njit(cache=True, error_model="numpy")

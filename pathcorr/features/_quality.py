@@ -67,15 +67,34 @@ def crossing_sigma(l1, s1, l2, s2, py, pz, sigma_min):
     return math.sqrt(var) / sine
 
 
+_BEYOND = 16
+"""Consecutive points beyond the radius that end a support scan (points run in ray order)."""
+
+
 @njit(cache=True, error_model="numpy")
-def support(y, z, w, m, py, pz):
-    """Inliers (``w > 0``) within :data:`SUPPORT_RADIUS` of ``(py, pz)``."""
+def support(y, z, w, m, start, py, pz):
+    """Inliers (``w > 0``) within :data:`SUPPORT_RADIUS` of ``(py, pz)``, scanning from the
+    point ``start`` near it both ways until :data:`_BEYOND` consecutive points lie outside."""
     count = 0
     r2 = SUPPORT_RADIUS * SUPPORT_RADIUS
-    for i in range(m):
-        if w[i] > 0.0:
+    for step in (-1, 1):
+        i = start if step > 0 else start - 1
+        outside = 0
+        while 0 <= i < m and outside < _BEYOND:
             dy = y[i] - py
             dz = z[i] - pz
             if dy * dy + dz * dz <= r2:
-                count += 1
+                outside = 0
+                count += 1 if w[i] > 0.0 else 0
+            else:
+                outside += 1
+            i += step
     return count
+
+
+@njit(cache=True, error_model="numpy")
+def from_fit(count, moments, stats):
+    """``stats`` (3,) <- (inliers, residual sum of squares, spread) of a segment's final fit."""
+    stats[0] = count
+    stats[1] = moments[0]
+    stats[2] = moments[1]

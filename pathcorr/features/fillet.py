@@ -36,7 +36,7 @@ from pathcorr.features._fit import (
     residual,
     sine_between,
 )
-from pathcorr.features._quality import angle_sigma, crossing_sigma, line_moments, support
+from pathcorr.features._quality import angle_sigma, crossing_sigma, from_fit, support
 from pathcorr.features._split import two_surfaces
 from pathcorr.features.params import (
     P_KIND_A,
@@ -90,11 +90,12 @@ def _root_gap(y, z, breaks, w, root):
 
 @njit(cache=True, error_model="numpy")
 def extract_fillet(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts, counts,
-                   stats, out):
+                   moments, stats, out):
     """Fillet features of the centred points ``y, z`` [:m] into ``out`` (6,) (root in
     profile coordinates, m; base angle, rad; quality as in :func:`extract_step`). Returns
     (status, detail, rms, inliers)."""
-    code, detail, rms, total = two_surfaces(y, z, m, prm, w, buf, cum, breaks, lines, cuts, counts)
+    code, detail, rms, total = two_surfaces(y, z, m, prm, w, buf, cum, breaks, lines, cuts, counts,
+                                           moments)
     if code != st.OK:
         return code, detail, rms, total
     ln = lines[:2]
@@ -113,10 +114,10 @@ def extract_fillet(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts, 
         return code, detail, rms, total
     s_min = prm[P_SIGMA_MIN]
     for k in range(2):
-        line_moments(y, z, w, breaks[k], breaks[k + 1], ln[k], stats[k])
+        from_fit(counts[k], moments[k], stats[k])
     out[3] = crossing_sigma(ln[0], stats[0], ln[1], stats[1], out[0], out[1], s_min)
     out[4] = angle_sigma(stats[base], s_min)
-    out[5] = support(y, z, w, m, out[0], out[1])
+    out[5] = support(y, z, w, m, breaks[1], out[0], out[1])
     out[0] += y0
     out[1] += z0
     out[2] = folded_angle(ln[base])

@@ -35,6 +35,7 @@ from pathcorr.features._fit import (
 from pathcorr.features._quality import (
     angle_sigma,
     crossing_sigma,
+    from_fit,
     line_moments,
     noise_var,
     offset_var,
@@ -166,14 +167,12 @@ def _upper_at_break(y, z, w, breaks, ln, oy, oz):
     not the one nearer the sensor at the edge, and the flank's foot would be taken for the
     corner. A line the ray runs along (no crossing in front of the sensor) is never upper.
     """
-    a = -1
-    for i in range(breaks[0], breaks[1]):
-        if w[i] > 0.0:
-            a = i
-    b = -1
-    for i in range(breaks[2] - 1, breaks[1] - 1, -1):
-        if w[i] > 0.0:
-            b = i
+    a = breaks[1] - 1  # the last inlier before the break
+    while a > breaks[0] and w[a] == 0.0:
+        a -= 1
+    b = breaks[1]  # the first inlier after it
+    while b < breaks[2] - 1 and w[b] == 0.0:
+        b += 1
     dy = 0.5 * (y[a] + y[b]) - oy
     dz = 0.5 * (z[a] + z[b]) - oz
     s = np.empty(2)
@@ -212,12 +211,13 @@ def _hidden_bound(upper, ey, ez, qy, qz, oy, oz, cam_y):
 
 @njit(cache=True, error_model="numpy")
 def extract_step(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts, counts,
-                 stats, out):
+                 moments, stats, out):
     """Step / lap features of the centred points ``y, z`` [:m]; writes ``out[:2]`` pivot
     (profile coordinates, m), ``out[2]`` angle (rad) and ``out[3:6]`` the quality (pivot
     sigma m, angle sigma rad, support; :mod:`pathcorr.features._quality`). Returns (status,
     detail, rms, inliers)."""
-    code, detail, rms, total = two_surfaces(y, z, m, prm, w, buf, cum, breaks, lines, cuts, counts)
+    code, detail, rms, total = two_surfaces(y, z, m, prm, w, buf, cum, breaks, lines, cuts, counts,
+                                           moments)
     if code != st.OK:
         return code, detail, rms, total
     ln = lines[:2]
@@ -251,8 +251,8 @@ def extract_step(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts, co
     h /= max(abs(idx[last] - idx[ref]), 1)
     lo = min(last, first)
     hi = max(last, first)
-    line_moments(y, z, w, breaks[u], breaks[u + 1], upper, stats[0])
-    line_moments(y, z, w, breaks[lo_k], breaks[lo_k + 1], lower, stats[1])
+    from_fit(counts[u], moments[u], stats[0])
+    from_fit(counts[lo_k], moments[lo_k], stats[1])
     s_min = prm[P_SIGMA_MIN]
     flank = lines[2]
     found = False
@@ -303,7 +303,7 @@ def extract_step(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts, co
     if height < prm[P_KIND_A]:
         return st.NO_HEIGHT, height, rms, total
     out[4] = angle_sigma(stats[1], s_min)
-    out[5] = support(y, z, w, m, out[0], out[1])
+    out[5] = support(y, z, w, m, last, out[0], out[1])
     out[0] += y0
     out[1] += z0
     out[2] = folded_angle(lower)

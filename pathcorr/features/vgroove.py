@@ -163,7 +163,7 @@ def _top_angle(y, z, w, breaks, stats):
 
 @njit(cache=True, error_model="numpy")
 def extract_vgroove(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts, counts,
-                    stats, out):
+                    moments, stats, out):
     """V-groove features of the centred points ``y, z`` [:m] into ``out`` (6,) (apex in
     profile coordinates, m; top angle, rad; quality as in :func:`extract_step`). Returns
     (status, detail, rms, inliers)."""
@@ -183,7 +183,7 @@ def extract_vgroove(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts,
     breaks[3] = b + 1
     breaks[4] = m
     total, rms = segment_fit(y, z, breaks, lines, cuts, counts, n_iter, prm[P_TUKEY_C],
-                             prm[P_SIGMA_MIN], 2, w, buf, cum)
+                             prm[P_SIGMA_MIN], 2, w, buf, cum, moments)
     fewest = min(counts[0], counts[1], counts[2], counts[3])
     if fewest < prm[P_MIN_SEG]:
         return st.NO_SURFACE, float(fewest), rms, total
@@ -212,7 +212,7 @@ def extract_vgroove(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts,
     for k in (1, 2):
         line_moments(y, z, w, breaks[k], breaks[k + 1], lines[k], stats[k])
     out[3] = crossing_sigma(lines[1], stats[1], lines[2], stats[2], out[0], out[1], s_min)
-    out[5] = support(y, z, w, m, out[0], out[1])
+    out[5] = support(y, z, w, m, breaks[2], out[0], out[1])
     out[0] += y0
     out[1] += z0
     out[2] = _top_angle(y, z, w, breaks, stats[3])
