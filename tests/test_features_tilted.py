@@ -86,7 +86,7 @@ def test_no_silent_error_on_generated_fillets(n_points):
 
 
 @pytest.mark.xfail(reason="V-groove root faces and backing in the groove run are split into the "
-                          "two bevels: ~2-5 % of generated profiles ok with the apex 0.1-2 mm "
+                          "two bevels: ~5-6 % of generated profiles ok with the apex 0.1-2.5 mm "
                           "wrong (docs/sensor.md, Limits)", strict=False)
 @pytest.mark.parametrize("n_points", [2048, 640])
 def test_no_silent_error_on_generated_vgrooves(n_points):
