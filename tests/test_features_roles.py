@@ -5,6 +5,7 @@ import numpy as np
 from pathcorr.correction.pipeline import extraction_params
 from pathcorr.features import extract_batch
 from pathcorr.geometry import inverse
+from pathcorr.sensor import SensorSpec, build_section, nominal_pose
 from pathcorr.sensor.laser import simulate_profiles, true_features
 from pathcorr.simulation.random_cell import random_cell
 
@@ -46,3 +47,21 @@ def test_step_and_lap_get_the_cells_camera_position():
             assert params == {"camera_y": cell.sensor.spec.camera_baseline}
         elif kind == "vgroove":
             assert params == {}
+
+
+def test_no_gross_vgroove_apex_with_a_root_face_and_a_hidden_gap():
+    # the V-groove of a generated cell (random_cell seed 11 as of 2026-12-17): 2 mm root face,
+    # 0.54 mm gap hidden, 3.06 mm deep, 58 deg, 640 points over 47 mm, seen straight down at
+    # 110 mm; 1.35 % of its profiles came back ok with the apex 0.1-2 mm wrong (short bevels
+    # with outliers); now none, and 1.65 % are refused, their predicted apex sigma 0.07-0.1 mm
+    section = build_section("vgroove", {"depth": 0.00306, "angle": 1.0192722831646885,
+                                        "gap": 0.00054, "root_face": 0.002})
+    spec = SensorSpec(fov_width=0.047, standoff_min=0.08, standoff_max=0.14, n_points=640,
+                      noise_sigma=2.2e-05, dropout_fraction=0.02, outlier_fraction=0.01,
+                      camera_baseline=0.04)
+    T = nominal_pose(0.11)
+    profiles = simulate_profiles(np.repeat(T[None], 2000, 0), section, spec, np.random.default_rng(3))
+    batch = extract_batch(profiles, "vgroove")
+    error = np.abs(batch.values[:, :2] - true_features(T, section)[:2]).max(axis=1)
+    assert batch.ok.mean() >= 0.98, set(batch.reason)
+    assert not np.any(batch.ok & (error > 1e-4)), np.sort(error[batch.ok])[-5:]
