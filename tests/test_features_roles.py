@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from pathcorr.correction.pipeline import extraction_params
+from pathcorr.correction.extraction import extraction_params
 from pathcorr.features import extract_batch
 from pathcorr.geometry import inverse
 from pathcorr.sensor import SensorSpec, build_section, nominal_pose

@@ -6,6 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from pathcorr.archive.profiles import PROFILE_STEP
 from pathcorr.cell.loader import load_cell
 from pathcorr.cli import main
 from pathcorr.correction.training import train_point
@@ -42,8 +43,10 @@ def test_zero_noise_translation_only_eq8_is_exact_where_the_flank_is_visible(cel
     r = run_job(c, seed=9)
     assert np.abs(r.truth.trained).max() > 5e-4, "the truths must be large enough to matter"
     err = r.corrections.eq8 - r.truth.trained
-    # Every default-cell point is tilted so that the laser sees the flank: no sampling limit.
-    assert np.abs(err).max() < 1e-6
+    # Every default-cell point is tilted so that the laser sees the flank: no sampling limit;
+    # exact to the resolution the station keeps run profiles at (archive.profiles.as_stored
+    # rounds z to PROFILE_STEP = 1 um; a corner fitted to rounded points moves up to ~2 um).
+    assert np.abs(err).max() < 3 * PROFILE_STEP
     offsets = np.abs(r.corrections.robot_offset[:, :3]).max()
     assert offsets > 1e-4, "fly-by must displace the robot, or eq. 8 is not exercised"
     assert np.abs(r.corrections.eq7 - r.truth.trained).max() > 1e-4

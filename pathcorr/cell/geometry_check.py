@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pathcorr.cell.model import Cell, build_robot
+from pathcorr.correction.extraction import extraction_params
 from pathcorr.correction.point_noise import cell_feature_noise
 from pathcorr.correction.training import train_from_samples, training_offsets
 from pathcorr.features import extract_batch
@@ -70,7 +71,8 @@ def _view_and_posedness(cell: Cell) -> list[GeometryProblem]:
         poses = np.stack([
             inverse(apply_correction(p.T_wobj_tcp, rotate_correction(p.R_wobj_train, d)) @ T_tcp_sensor)
             @ p.T_wobj_feature for d in offsets])
-        batch = extract_batch(simulate_profiles(poses, feature.section, spec, rng), feature.section.kind)
+        batch = extract_batch(simulate_profiles(poses, feature.section, spec, rng), feature.section.kind,
+                              **extraction_params(cell, i))
         if not batch.ok[0]:
             out.append(GeometryProblem(where, f"the sensor does not see the feature at the nominal pose "
                                               f"({batch.reason[0]}); change the point's tilt_deg or the "

@@ -15,6 +15,7 @@ import numpy as np
 from estimation import Estimate, EstimationProblem, EstimationSettings, PriorGraph, estimate, prepare_prior
 from estimation.consistency import Consistency, check, inflated
 from pathcorr.cell.model import Cell
+from pathcorr.correction.extraction import extraction_params, section_kind
 from pathcorr.correction.isolation import gate_offsets, gate_range, mark_failed
 from pathcorr.correction.pointwise import (
     BEYOND_TRAINING,
@@ -97,28 +98,6 @@ class PointCorrections:
         return np.einsum("nij,nkj->nki", self.R_wobj_train, dx_train.reshape(-1, 2, 3)).reshape(-1, 6)
 
 
-def _section_kind(cell: Cell, i: int) -> tuple[str, dict]:
-    feature = cell.workobject.feature(cell.measurement.points[i].feature)
-    return feature.section.kind, dict(feature.section.params)
-
-
-def extraction_params(cell: Cell, i: int) -> dict[str, float]:
-    """The extraction parameters point ``i``'s cell knows and its profile does not: the
-    camera's position in the laser plane (step, lap: bounds a hidden corner) and the side of
-    the root the base plate lies on in the profile at the nominal pose (fillet: a T-joint's
-    two inside corners look alike; 0 when the base runs nearly along the optical axis)."""
-    kind, params = _section_kind(cell, i)
-    if kind in ("step", "lap"):
-        return {"camera_y": cell.sensor.spec.camera_baseline}
-    if kind != "fillet":
-        return {}
-    p = cell.measurement.points[i]
-    T_wobj_sensor = p.T_wobj_tcp @ np.linalg.inv(cell.sensor.T_sensor_tcp)
-    R_sensor_feature = (np.linalg.inv(T_wobj_sensor) @ p.T_wobj_feature)[:3, :3]
-    across = R_sensor_feature[1, 1] * params.get("side", 1.0)  # profile y of the base's direction
-    return {"base_side": float(np.sign(across)) if abs(across) > 0.3 else 0.0}
-
-
 def extract_features(cell: Cell, profiles: np.ndarray) -> Features:
     """Extract the features of all correction points from their profiles (N, n, 2)."""
     n = len(cell.measurement.points)
@@ -129,7 +108,7 @@ def extract_features(cell: Cell, profiles: np.ndarray) -> Features:
     reason = [""] * n
     groups: dict[tuple, list[int]] = {}
     for i in range(n):
-        key = (_section_kind(cell, i)[0], tuple(sorted(extraction_params(cell, i).items())))
+        key = (section_kind(cell, i)[0], tuple(sorted(extraction_params(cell, i).items())))
         groups.setdefault(key, []).append(i)
     for (kind, params), idx in groups.items():
         batch = extract_batch(profiles[idx], kind, **dict(params))
@@ -249,7 +228,7 @@ class RunResult:
 
 def section_kinds(cell: Cell) -> np.ndarray:
     """(N,) str: the section kind of each correction point's feature (the consistency check's groups)."""
-    return np.array([_section_kind(cell, i)[0] for i in range(len(cell.measurement.points))])
+    return np.array([section_kind(cell, i)[0] for i in range(len(cell.measurement.points))])
 
 
 def refused(tables: dict) -> dict:

@@ -23,6 +23,7 @@ import numpy as np
 
 from estimation import measurement_covariance
 from pathcorr.cell.model import Cell
+from pathcorr.correction.extraction import extraction_params
 from pathcorr.correction.training import PointTraining
 from pathcorr.features import extract_batch
 from pathcorr.geometry import dof_indices, inverse
@@ -78,11 +79,11 @@ def feature_noise(cell: Cell, rng: np.random.Generator, n: int = CHARACTERISATIO
     by_feature: dict[str, np.ndarray] = {}
     for f in cell.workobject.features:
         by_feature[f.name] = np.full((3, 3), np.nan)
-        for point in (p for p in points if p.feature == f.name):
+        for k, point in ((k, p) for k, p in enumerate(points) if p.feature == f.name):
             T_wobj_sensor = point.T_wobj_tcp @ inverse(cell.sensor.T_sensor_tcp)
             T_sensor_feature = np.repeat((inverse(T_wobj_sensor) @ point.T_wobj_feature)[None], n, axis=0)
             profiles = simulate_profiles(T_sensor_feature, f.section, cell.sensor.spec, rng)
-            batch = extract_batch(profiles, f.section.kind)
+            batch = extract_batch(profiles, f.section.kind, **extraction_params(cell, k))
             values = batch.values[batch.ok]
             if len(values) > max(3, n // 2):
                 by_feature[f.name] = robust_covariance(values) + 1e-12 * np.eye(3)

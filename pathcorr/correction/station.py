@@ -20,8 +20,9 @@ from estimation import EstimationSettings
 from pathcorr.archive.profiles import as_stored
 from pathcorr.cell.model import Cell
 from pathcorr.correction.configuration_check import CONFIG_CHANGED, changed_points
+from pathcorr.correction.extraction import extraction_params
 from pathcorr.correction.isolation import point_failure
-from pathcorr.correction.pipeline import PriorCache, RunResult, extraction_params, process_run
+from pathcorr.correction.pipeline import PriorCache, RunResult, process_run
 from pathcorr.correction.point_noise import cell_feature_noise, correction_covariances
 from pathcorr.correction.pointwise import CorrectionModel
 from pathcorr.correction.training import PointTraining, train_from_samples

@@ -18,7 +18,7 @@ from dataclasses import replace
 import numpy as np
 
 from pathcorr.cell.model import Cell
-from pathcorr.correction.pipeline import section_kinds
+from pathcorr.correction.extraction import extraction_params, section_kind
 from pathcorr.correction.point_noise import cell_feature_noise
 from pathcorr.features import extract_batch
 from pathcorr.geometry import make_pose
@@ -51,13 +51,14 @@ class NoisierFeatures:
         self.sensor, self.rng = sensor, rng
         extra = cell_feature_noise(cell) * (factor**2 - 1.0)
         self._chol = np.linalg.cholesky(extra + 1e-30 * np.eye(3))
-        self._kinds = section_kinds(cell)
+        self._keys = [(section_kind(cell, i)[0], tuple(sorted(extraction_params(cell, i).items())))
+                      for i in range(len(cell.measurement.points))]
 
     def _noisier(self, points: np.ndarray, profiles: np.ndarray) -> np.ndarray:
         out = profiles.copy()
-        for kind in np.unique(self._kinds[points]):
-            sel = np.flatnonzero(self._kinds[points] == kind)
-            batch = extract_batch(profiles[sel], str(kind))
+        for key in set(self._keys[i] for i in points):
+            sel = np.flatnonzero([self._keys[i] == key for i in points])
+            batch = extract_batch(profiles[sel], key[0], **dict(key[1]))
             ok = sel[batch.ok]
             delta = np.einsum("pij,pj->pi", self._chol[points[ok]], self.rng.standard_normal((ok.size, 3)))
             out[ok] = move_profiles(profiles[ok], batch.values[batch.ok, :2], delta)
