@@ -14,7 +14,8 @@ from __future__ import annotations
 import os
 import sys
 
-from pathcorr.cli.commands import DEFAULT_ARCHIVE_DIR, RUNS_FAILED
+from pathcorr.cli.archive_commands import RUNS_FAILED
+from pathcorr.cli.commands import DEFAULT_ARCHIVE_DIR
 from pathcorr.cli.parser import build_parser
 from pathcorr.errors import PathcorrError
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 
 from pathcorr import __version__
-from pathcorr.cli import commands
+from pathcorr.cli import archive_commands, commands
 
 
 def _integer(low: int, high: int | None = None):
@@ -100,20 +100,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     runs_list = runs.add_parser("list", help="one line per run: time, work object, status, eq. 8 summary")
     runs_list.add_argument("archive", metavar="ARCHIVE", help="archive directory or store URL")
-    runs_list.set_defaults(func=commands.runs_list)
+    runs_list.set_defaults(func=archive_commands.runs_list)
     runs_show = runs.add_parser("show", help="one run, one line per correction point")
     runs_show.add_argument("archive", metavar="ARCHIVE", help="archive directory or store URL")
     runs_show.add_argument("run", metavar="RUN", help="run id (see 'runs list')")
-    runs_show.set_defaults(func=commands.runs_show)
+    runs_show.set_defaults(func=archive_commands.runs_show)
     prune = runs.add_parser("prune", help="drop the profiles of old runs; their features, poses and "
                             "results stay (recompute still works); crash-safe")
     prune.add_argument("archive", metavar="ARCHIVE", help="archive directory or store URL")
     prune.add_argument("--profiles-older-than", type=_days, required=True, metavar="DAYS",
                        help="prune the profiles of runs older than DAYS (0: every run)")
-    prune.set_defaults(func=commands.runs_prune)
+    prune.set_defaults(func=archive_commands.runs_prune)
     du = runs.add_parser("du", help="the archive's size by kind (profiles, run data, results, ...)")
     du.add_argument("archive", metavar="ARCHIVE", help="archive directory or store URL")
-    du.set_defaults(func=commands.runs_du)
+    du.set_defaults(func=archive_commands.runs_du)
     rep = sub.add_parser("report",
                          help="HTML pages of archived runs and the trend over them (docs/report.md)")
     rep.add_argument("archive", metavar="ARCHIVE", help="archive directory or store URL")
@@ -124,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="also the control charts over the runs: DIR/trend.html and DIR/trend.csv")
     rep.add_argument("--baseline", type=_integer(5), default=None, metavar="N",
                      help="runs of the trend's baseline (default: the first 30, or all if fewer)")
-    rep.set_defaults(func=commands.report)
+    rep.set_defaults(func=archive_commands.report)
     exp = sub.add_parser("export", help="an archived run's corrections for one robot in its own format "
                                         "(docs/exports.md)")
     exp.add_argument("archive", metavar="ARCHIVE", help="archive directory or store URL")
@@ -134,7 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--format", required=True, choices=("krl", "rapid", "fanuc", "csv"),
                      help="KUKA KRL .dat, ABB RAPID .mod, FANUC position registers, CSV")
     exp.add_argument("--out", default=None, metavar="FILE", help="write FILE instead of standard output")
-    exp.set_defaults(func=commands.export)
+    exp.set_defaults(func=archive_commands.export)
     rec = sub.add_parser(
         "recompute", help="recompute the corrections of archived runs with another training or settings",
         description="Recompute eq. 7/8, the joint estimate and the correction tables of archived runs from "
@@ -143,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "'recomputed.<training>.<settings digest>' of each run, or runs of --out) and print "
                     "old vs new per run and per robot and point.",
         epilog="Exit codes: 0 every run recomputed (or already recomputed, identical); "
-               f"{commands.RUNS_FAILED} some runs failed (each named in its line with the reason, e.g. a "
+               f"{archive_commands.RUNS_FAILED} some runs failed (each named in its line with the reason, e.g. a "
                "corrupt array or a different result under the same name; the others are recomputed and "
                "written); 1 an error before any run (unreadable archive, bad settings file, unknown run "
                "or training, no worker within --wait).")
@@ -167,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--wait", type=_seconds, default=WAIT, metavar="S",
                      help=f"wait up to S s for a first worker on a scheduler that has none, saying so "
                           f"(default {WAIT:g})")
-    rec.set_defaults(func=commands.recompute)
+    rec.set_defaults(func=archive_commands.recompute)
     serve = sub.add_parser("serve", help="serve the robot interface (TCP, and a serial line if given) "
                                          "for the cell, with the simulator as the sensor")
     serve.add_argument("--cell", default=None, help="cell file (default: the embedded default cell)")
