@@ -320,6 +320,9 @@ def _run_node(rec: RunRecord) -> tuple[Node, dict[str, Node]]:
             a["observed"] = _shaped(c.observed, (n, 6), f"{what}: observed")
         if c.range_ratio is not None:
             a["range_ratio"] = _shaped(c.range_ratio, (n,), f"{what}: range_ratio")
+        for name in ("sigma", "angle_sigma"):  # the extractor's predicted errors, when it gave them
+            if getattr(f, name) is not None:
+                a[f"feature_{name}"] = _shaped(getattr(f, name), (n,), f"{what}: feature_{name}")
         if len(f.reason) != n:
             raise ArchiveError(f"{what}: {len(f.reason)} feature reasons for {n} points")
         attrs |= {"reason": list(f.reason), "summary": correction_summary(c.eq8)}
@@ -331,7 +334,8 @@ def _run_from_node(node: Node, results: Mapping[str, Result], pruned: str | None
     a, at = node.arrays, node.attrs
     corrections = None
     if "eq8" in a:
-        features = Features(a["features"], a["ok"], tuple(at["reason"]), a["rms"])
+        features = Features(a["features"], a["ok"], tuple(at["reason"]), a["rms"], a.get("feature_sigma"),
+                            a.get("feature_angle_sigma"))
         corrections = PointCorrections(features, a["robot_offset"], a["eq7"], a["eq8"], a["R_wobj_train"],
                                        a.get("observed"), a.get("range_ratio"))
     return RunRecord(at["run_id"], at["time"], at["workobject_id"], tuple(at["point_names"]),

@@ -143,7 +143,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "'recomputed.<training>.<settings digest>' of each run, or runs of --out) and print "
                     "old vs new per run and per robot and point.",
         epilog="Exit codes: 0 every run recomputed (or already recomputed, identical); "
-               f"{archive_commands.RUNS_FAILED} some runs failed (each named in its line with the reason, e.g. a "
+               f"{archive_commands.RUNS_FAILED} some runs failed (each named in its line with the reason, "
+               "e.g. a "
                "corrupt array or a different result under the same name; the others are recomputed and "
                "written); 1 an error before any run (unreadable archive, bad settings file, unknown run "
                "or training, no worker within --wait).")
