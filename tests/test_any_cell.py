@@ -37,15 +37,14 @@ pytestmark = pytest.mark.slow
 RUNS, GENERATED, GEN_RUNS, SEED = 12, 20, 4, 20261217
 CRITERIA = ("joint", "kinds", "programs", "beyond")
 XFAIL: dict[tuple[str, str], str] = {
-    ("default", "kinds"): "measured 2026-12-17 (after the motion-direction fix): fillet obs/pred 1.28",
-    ("frame-rail-kr210", "joint"): "measured: joint obs/pred 3.78 (1.88 mm observed, 0.50 mm predicted); "
-                                   "150 points of 12 runs lose their feature (corrections beyond the view)",
-    ("frame-rail-kr210", "kinds"): "measured: step 4.72, and the other kinds far above 1.25",
-    ("frame-rail-kr210", "beyond"): "measured: 1.20 % of applied rows beyond 3 sigma",
-    ("generated", "joint"): "measured: 13 of 20 cells outside [0.85, 1.15] (0.75 .. 2.21)",
-    ("generated", "kinds"): "measured: 13 of 20 cells have a kind outside [0.8, 1.25] (0.69 .. 3.02)",
-    ("generated", "programs"): "measured: random 8 weld1 1.34, random 9 seal2 1.44, random 14 weld1 0.73, "
-                               "random 15 0.76 / 0.64",
+    ("frame-rail-kr210", "joint"): "measured 2026-12-17: joint obs/pred 1.48 (1.342 mm observed, 0.908 mm "
+                                   "predicted); two of twelve work objects lose ~100 points out of the view "
+                                   "(cell check warns; the pre-locating design gives 1.19, docs/cells.md)",
+    ("frame-rail-kr210", "kinds"): "measured: vgroove 2.24 (the lost stretches' fill; V-groove extraction)",
+    ("generated", "joint"): "measured: 5 of 20 cells outside [0.85, 1.15] (random 1 1.38, 4 1.20, 6 1.21, "
+                            "10 1.28, 18 1.17)",
+    ("generated", "kinds"): "measured: random 1 vgroove 1.40, random 10 lap 1.53",
+    ("generated", "programs"): "measured: random 8 weld1 1.34, random 9 seal2 1.44",
 }
 """(cell, criterion) -> the measured figure of a bound today's code misses (strict xfail)."""
 

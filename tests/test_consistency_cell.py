@@ -64,11 +64,14 @@ def test_gross_outliers_do_not_fail_a_good_run(cell):
 
 
 def test_on_mismatch_flag_inflate_refuse(cell):
-    """One grossly inconsistent world (20x feature noise), the same run under each setting."""
+    """One grossly inconsistent world, the same run under each setting: 40x the characterised
+    feature noise (the feature noise is a small part of each point's noise, so 20x gave a
+    residual scale of 1.21-1.30, at the threshold, once the characterisation extracted with
+    the cell's camera position; docs/estimation.md, "Consistency")."""
     runs = {}
     for action in ("flag", "inflate", "refuse"):
         c = replace(cell, estimation=replace(cell.estimation, on_mismatch=action))
-        runs[action] = _consistency(c, 1, seed=2, wrap=_noisier(cell, 20.0))[0]
+        runs[action] = _consistency(c, 1, seed=2, wrap=_noisier(cell, 40.0))[0]
     flag, inflate, refuse = runs["flag"], runs["inflate"], runs["refuse"]
     assert flag.consistency.flagged and flag.consistency.action == "flag"
     assert flag.consistency.message.startswith("model mismatch:")
