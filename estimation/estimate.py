@@ -248,14 +248,27 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
     _, joint, cov = covariance
     if not robust:
         norm = predictive_norm(meas, residual, weights, cov)
+    return finished(problem, settings, meas.index, theta, deviations, corrections, joint, cov, norm, weights,
+                    iteration, converged, start, pose.theta, chain)
+
+
+def finished(problem: EstimationProblem, settings: EstimationSettings, index: np.ndarray, theta: np.ndarray,
+             deviations: np.ndarray, corrections: np.ndarray, joint, cov: np.ndarray, norm: np.ndarray,
+             weights: np.ndarray, iterations: int, converged: bool, start: float, theta_lin: np.ndarray,
+             chain) -> Estimate:
+    """The :class:`Estimate` of a finished iteration: the measured points' (``index`` (M,))
+    predictive norms ``norm`` and robust ``weights`` (M,) spread to all points (NaN without a
+    measurement), outliers beyond the settings' threshold; ``start`` the solve's start
+    (``time.perf_counter``); shared by :func:`estimate` and the shared-factorisation estimate."""
+    n = problem.n_points
     residual_norm = np.full(n, np.nan)
-    residual_norm[meas.index] = norm
+    residual_norm[index] = norm
     used_weights = np.full(n, np.nan)
-    used_weights[meas.index] = weights
+    used_weights[index] = weights
     return Estimate(
         T=pose_from_theta(theta), theta=theta, T_cov=joint.T, corrections=corrections,
         cov=cov, deviations=deviations,
         outlier=np.nan_to_num(residual_norm, nan=0.0) > settings.outlier_threshold,
-        whitened_residual=residual_norm, weights=used_weights, iterations=iteration,
+        whitened_residual=residual_norm, weights=used_weights, iterations=iterations,
         converged=converged, solve_time=time.perf_counter() - start,
-        linearisation_point=pose.theta, problem=problem, chain=chain, joint=joint)
+        linearisation_point=theta_lin, problem=problem, chain=chain, joint=joint)

@@ -43,11 +43,11 @@ from pathcorr.errors import EstimationError
 
 from . import graph, lowrank
 from .bayes_net import SquareRootBlocks
-from .estimate import RELINEARISE, Estimate, estimate, next_weights
+from .estimate import RELINEARISE, Estimate, estimate, finished, next_weights
 from .factors import factor_groups, measurement_factors
 from .linearised import LinearisedMeasurements, evaluate, gradient_mismatch, linearise_measurements
 from .marginals import JointBlocks, posterior_covariances
-from .model import Measurements, Whitening, pose_from_theta, whiten_measurements, whitening
+from .model import Measurements, Whitening, whiten_measurements, whitening
 from .predictive import predictive_norm
 from .problem import EstimationProblem, EstimationSettings
 
@@ -256,13 +256,5 @@ def estimate_shared(problem: EstimationProblem, settings: EstimationSettings | N
     joint, cov = run.covariances()
     if not robust:
         norm = predictive_norm(meas, residual, weights, cov)
-    residual_norm = np.full(n, np.nan)
-    residual_norm[meas.index] = norm
-    used_weights = np.full(n, np.nan)
-    used_weights[meas.index] = weights
-    return Estimate(
-        T=pose_from_theta(theta), theta=theta, T_cov=joint.T, corrections=corrections, cov=cov,
-        deviations=deviations, outlier=np.nan_to_num(residual_norm, nan=0.0) > settings.outlier_threshold,
-        whitened_residual=residual_norm, weights=used_weights, iterations=iteration, converged=converged,
-        solve_time=time.perf_counter() - start, linearisation_point=pose.theta, problem=problem,
-        chain=shared.prior.chain, joint=joint), SHARED
+    return finished(problem, settings, meas.index, theta, deviations, corrections, joint, cov, norm, weights,
+                    iteration, converged, start, pose.theta, shared.prior.chain), SHARED

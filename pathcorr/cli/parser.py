@@ -26,26 +26,21 @@ def _integer(low: int, high: int | None = None):
     return parse
 
 
-def _seconds(text: str) -> float:
-    """An argparse type: a finite number of seconds >= 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not (value >= 0.0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a finite number of seconds >= 0, got {text}")
-    return value
+def _amount(unit: str):
+    """An argparse type: a finite number of ``unit`` (seconds, days) >= 0."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number of {unit}, got {text!r}") from None
+        if not (value >= 0.0 and value != float("inf")):
+            raise argparse.ArgumentTypeError(f"expected a finite number of {unit} >= 0, got {text}")
+        return value
+    return parse
 
 
-def _days(text: str) -> float:
-    """An argparse type: a finite number of days >= 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of days, got {text!r}") from None
-    if not (value >= 0.0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a finite number of days >= 0, got {text}")
-    return value
+_seconds, _days = _amount("seconds"), _amount("days")
 
 
 SEED = _integer(0, 2**63 - 1)
