@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from .blocks6 import mul
 from .estimate import Estimate
 from .prior import Bridge, bridge, ou_correlation
 
@@ -79,24 +80,10 @@ def _walk(order: np.ndarray, at: np.ndarray, P: np.ndarray, up: np.ndarray, down
     out = np.zeros((n, nb, 6, 6))
     for c in range(nb):
         out[at[c], c] = P[cols[c]]
-        for k in range(at[c] - 1, -1, -1):
-            g = up[order[k]]
-            nxt = out[k + 1, c]
-            for i in range(6):
-                for j in range(6):
-                    acc = 0.0
-                    for m in range(6):
-                        acc += g[i, m] * nxt[m, j]
-                    out[k, c, i, j] = acc
+        for k in range(at[c] - 1, -1, -1):  # out is zero: mul's "+=" is "="
+            mul(out[k, c], up[order[k]], out[k + 1, c], 1.0)
         for k in range(at[c] + 1, n):
-            g = down[order[k - 1]]
-            prv = out[k - 1, c]
-            for i in range(6):
-                for j in range(6):
-                    acc = 0.0
-                    for m in range(6):
-                        acc += g[i, m] * prv[m, j]
-                    out[k, c, i, j] = acc
+            mul(out[k, c], down[order[k - 1]], out[k - 1, c], 1.0)
     return out
 
 
