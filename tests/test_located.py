@@ -27,11 +27,13 @@ def test_a_located_run_measures_the_points_a_plain_run_loses():
     sensor = SimulatedSensor(cell, 20261217)
     station = train_station(cell, sensor)
     rng = np.random.default_rng(3)
-    while True:  # a work object turned far enough that the plain run loses points
+    for _ in range(40):  # a work object turned far enough that the plain run loses points
         sensor.truth = draw_truth(cell, rng, robots=sensor.truth.robots)
         plain = measure(station, sensor, "plain")
         if np.sum(~plain.corrections.features.ok) >= 20:
             break
+    else:
+        pytest.fail("no work object of 40 lost 20 points in a plain run: the case is not tested")
     located = measure_located(station, sensor, "located")
     assert np.sum(~located.corrections.features.ok) <= 2, located.corrections.features.reason
     truth = run_truth(cell, sensor.truth)

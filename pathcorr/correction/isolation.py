@@ -37,6 +37,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from pathcorr.cell.model import Cell
+from pathcorr.correction.pointwise import EXTRAPOLATION_LIMIT
 
 GATE_FACTOR = 3.0
 """How many times the explainable displacement a reported pose may be off before it is absurd."""
@@ -94,8 +95,6 @@ def gate_range(cell: Cell, range_ratio: np.ndarray | None) -> dict[int, str]:
     """Points whose excursion ``range_ratio`` (N,; elemental steps,
     :func:`pathcorr.correction.pointwise.range_ratio`) is beyond
     :data:`~pathcorr.correction.pointwise.EXTRAPOLATION_LIMIT`, with reasons."""
-    from pathcorr.correction.pointwise import EXTRAPOLATION_LIMIT
-
     if range_ratio is None:
         return {}
     ratio = np.nan_to_num(np.asarray(range_ratio, dtype=float), nan=0.0)
