@@ -88,8 +88,13 @@ def test_run_archives_by_default_or_where_asked(tmp_path, monkeypatch, capsys, d
     assert run.workobject_id == "sim-seed1" and run.settings["seed"] == 1 and run.profiles.shape[0] == 42
     # Without --archive: one archive per cell under the working directory; --no-archive: none.
     monkeypatch.chdir(tmp_path)
-    # seed 2: the weld robot (on_reject = "stop") gets rejected rows: exit 4, the run archived all the same
-    assert main(["run", "--seed", "2"]) == STOP_EXIT and main(["run", "--seed", "3", "--no-archive"]) == 0
+    # seed 2 with the weld robot's limits tighter than the placement needs (on_reject = "stop"): it
+    # gets rejected rows, exit 4, the run archived all the same (under the cell's name)
+    tight = tmp_path / "tight.toml"
+    tight.write_text(Path(default_cell.source).read_text(encoding="utf-8").replace(
+        "dof_mm = [14.0, 12.0, 12.0]", "dof_mm = [5.0, 4.0, 4.0]"), encoding="utf-8")
+    assert main(["run", "--cell", str(tight), "--seed", "2"]) == STOP_EXIT
+    assert main(["run", "--seed", "3", "--no-archive"]) == 0
     default = tmp_path / "pathcorr-archive" / f"{default_cell.name}.zarr"
     assert [r.workobject_id for r in list_runs(open_archive(default))] == ["sim-seed2"]
     out, err = capsys.readouterr()

@@ -25,7 +25,7 @@ def test_the_default_cell_raises_no_doubt():
 
 SLIPS = [
     # (edit "[section]|old text", new text, field named, words of the message)
-    ("[robots.weld1.limits]|translation_mm = 5.0", "translation_mm = 0.005",
+    ("[robots.weld1.limits]|translation_mm = 14.0", "translation_mm = 0.005",
      "robots.weld1.limits.translation_mm", "0.005 mm is outside the usual 0.05-100 mm"),
     ("[robots.weld1]\nrole|process_tolerance_mm = 0.7", "process_tolerance_mm = 0.0007",
      "robots.weld1.process_tolerance_mm", "below the robot's repeatability"),
@@ -47,7 +47,9 @@ def test_cell_check_warns_and_strict_fails(tmp_path, capsys):
     path = cell_file(tmp_path, *SLIPS[0][:2])
     assert main(["cell", "check", str(path)]) == 0
     out, err = capsys.readouterr()
-    assert "1 warnings" in out and f"warning: {path}: robots.weld1.limits.translation_mm: " in err
+    # the slip, and (planner.limit_span) the limit far below what the tolerances need
+    assert "2 warnings" in out and f"warning: {path}: robots.weld1.limits.translation_mm: " in err
+    assert "needs 9.9 mm at point" in err
     assert main(["cell", "check", "--strict", str(path)]) == 1
     out, err = capsys.readouterr()
     assert out == "" and f"error: {path}: robots.weld1.limits.translation_mm: " in err

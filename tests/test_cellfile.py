@@ -97,10 +97,10 @@ def test_default_cell_robots(default_cell):
     ), atol=1e-15)
     np.testing.assert_allclose(weld.T_flange_tcp, make_pose(t=[0.0, 0.0, 0.4]))
     assert weld.process_tolerance == pytest.approx(0.7e-3)
-    assert weld.limits.translation == pytest.approx(5e-3)
+    assert weld.limits.translation == pytest.approx(14e-3)
     assert weld.limits.rotation == pytest.approx(np.radians(2.0))
     assert weld.limits.rate == pytest.approx(30e-3)
-    np.testing.assert_allclose(weld.limits.dof[:3], [5e-3, 4e-3, 4e-3])
+    np.testing.assert_allclose(weld.limits.dof[:3], [14e-3, 12e-3, 12e-3])
     assert (weld.on_reject, weld.frame, weld.vendor) == ("stop", "wobj", "kuka")
     # Defaults where the file says nothing: meas has no on_reject, frame, vendor.
     meas = default_cell.robot("meas")

@@ -28,12 +28,13 @@ def cell_check(args: argparse.Namespace) -> int:
     from pathcorr.cell.loader import load_cell
     from pathcorr.cell.plausibility import doubts
     from pathcorr.cell.tolerance_span import span_doubts
+    from planner.limit_span import limit_doubts
 
     cell = load_cell(args.path)
     problems = geometry_problems(cell)
     for p in problems:
         print(f"pathcorr: error: {cell.source}: {p}", file=sys.stderr)
-    found = (*doubts(cell), *span_doubts(cell))
+    found = (*doubts(cell), *span_doubts(cell), *limit_doubts(cell))
     for d in found:
         print(f"pathcorr: {'error' if args.strict else 'warning'}: {cell.source}: {d}", file=sys.stderr)
     if problems or (found and args.strict):
