@@ -13,10 +13,13 @@ nominal cell):
 * ``TCP offset 0.3 mm``: after training, the measurement robot's TCP moves 0.3 mm (along
   the TCP's y axis, across the seam; ``--axis`` to choose) in the world, not in the model.
 
-Prints per case the flag rate, the mean residual scale and the mean scale per feature
-kind, and the ratio of each case's mean scale to the nominal one (the baseline); then what
-any check of one run could detect at all (:func:`detectability`: dense linear-Gaussian
-model of one run of the cell, the same false-alarm rate), and the check's time against the
+Prints per case the flag rate (a run is flagged by its own residuals or by its training's,
+:mod:`pathcorr.correction.training_check`), the mean residual scale, the training's angle
+residual scale and the mean scale per feature kind, and the ratio of each case's mean scale
+to the nominal one (the baseline); then what any check of one run could detect at all
+(:func:`detectability`: dense linear-Gaussian model of one run of the cell, the same
+false-alarm rate); then the training check alone over ``--trainings`` trainings of their
+own (seeds), nominal and with 5x the feature noise; and the check's time against the
 estimate's at N = 500.
 """
 
@@ -99,6 +102,20 @@ def detectability(cell: Cell, seed: int, p: float, factor: float, offset: np.nda
             "offset best": float(stats.norm.sf(stats.norm.isf(p) - np.sqrt(lam)))}
 
 
+def training_flags(cell: Cell, trainings: int, seed: int, factor: float) -> tuple[float, float]:
+    """Flag rate and mean scale of the training check over ``trainings`` trainings (one seed
+    each), the world's feature noise ``factor`` x the modelled."""
+    flags, scales = [], []
+    for k in range(trainings):
+        sensor = SimulatedSensor(cell, seed + 1000 + k)
+        rng = np.random.default_rng([seed, k, 5])
+        source = NoisierFeatures(sensor, cell, factor, rng) if factor != 1 else sensor
+        result = train_station(cell, source).training_check()
+        flags.append(result.flagged)
+        scales.append(result.scale)
+    return float(np.mean(flags)), float(np.mean(scales))
+
+
 def timing(n_points: int = 500, repeats: int = 20) -> tuple[float, float]:
     """Median wall time (s) of :func:`estimation.consistency.check` and of the estimate it
     checks, synthetic run of ``n_points`` with a prepared prior (as the pipeline has)."""
@@ -124,6 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cell", default=None)
     parser.add_argument("--axis", type=int, default=1, help="TCP axis of the offset (0, 1, 2)")
     parser.add_argument("--p", type=float, default=None, help="consistency_p instead of the cell's")
+    parser.add_argument("--trainings", type=int, default=20, help="trainings of the training check alone")
     args = parser.parse_args(argv)
     cell = load_cell(args.cell)
     if args.p is not None:
@@ -139,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     print(f"cell {cell.name}, {args.runs} runs per case, seed {args.seed}, "
           f"consistency_p {cell.estimation.consistency_p}")
-    header = (f"{'case':<34} {'flagged':>8} {'mean scale':>10} {'vs nominal':>10}  "
+    header = (f"{'case':<34} {'flagged':>8} {'mean scale':>10} {'vs nominal':>10} {'training':>9}  "
               "per kind (mean scale, flagged)")
     print(header)
     print("-" * len(header))
@@ -154,7 +172,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{np.mean([k.flagged for c in results for k in c.per_kind if k.kind == kind]):.0%}"
             for kind in kinds)
         flagged = float(np.mean([c.flagged for c in results]))
-        print(f"{name:<34} {flagged:>8.1%} {scale:>10.3f} {scale / base:>10.2f}  {per_kind}")
+        training = float(np.mean([c.training_scale for c in results]))
+        print(f"{name:<34} {flagged:>8.1%} {scale:>10.3f} {scale / base:>10.2f} {training:>9.2f}  {per_kind}")
     d = detectability(cell, args.seed, cell.estimation.consistency_p, 5.0, offset)
     print(f"\nwhat one run's data allows (dense linear-Gaussian, {d['rows']} measured rows, "
           f"false-alarm rate {cell.estimation.consistency_p}):")
@@ -163,6 +182,12 @@ def main(argv: list[str] | None = None) -> int:
           f"the best test (likelihood ratio) {d['best']:.1%}")
     print(f"  TCP offset 0.3 mm: noncentrality {d['noncentrality']:.3f}; innovation statistic "
           f"{d['offset innovation']:.2%}, best test for this very shift {d['offset best']:.2%}")
+    if args.trainings:
+        print(f"\nthe training check alone, {args.trainings} trainings each "
+              "(flagged, mean angle residual scale):")
+        for factor in (1.0, 5.0):
+            rate, scale = training_flags(cell, args.trainings, args.seed, factor)
+            print(f"  feature noise {factor:g}x: flagged {rate:.1%}, scale {scale:.2f}")
     t_check, t_estimate = timing()
     print(f"\ntime at N = 500 (synthetic, prepared prior, median of 20): check {t_check * 1e3:.2f} ms, "
           f"the estimate {t_estimate * 1e3:.1f} ms (ratio {t_check / t_estimate:.3f})")

@@ -90,6 +90,9 @@ class Consistency:
             modelled noise (p = 1e-09)"``.
         action: what the run did about it: ``"none"`` (consistent, or not acted on yet) or
             one of :data:`ON_MISMATCH` (set by the caller that applies the cell's setting).
+        training_scale, training_p: the run's training checked against the same noise model
+            (:mod:`pathcorr.correction.training_check`; NaN: not checked), set with
+            :meth:`with_training`; a flagged training flags every run made with it.
     """
 
     nis: float
@@ -103,6 +106,17 @@ class Consistency:
     flagged: bool
     message: str
     action: str = "none"
+    training_scale: float = float("nan")
+    training_p: float = float("nan")
+
+    def with_training(self, scale: float, p_value: float, flagged: bool, message: str) -> Consistency:
+        """This run's check joined with its training's (``message`` names the training's
+        reasons): flagged when either is."""
+        if not flagged:
+            return replace(self, training_scale=float(scale), training_p=float(p_value))
+        text = message if not self.flagged else f"{message}; {self.message.removeprefix('model mismatch: ')}"
+        return replace(self, training_scale=float(scale), training_p=float(p_value), flagged=True,
+                       message=text)
 
     @property
     def inflation(self) -> float:
@@ -128,6 +142,7 @@ class Consistency:
             "scale": num(self.scale), "nis": num(self.nis), "dof": self.dof,
             "p_value": num(self.p_value), "p_threshold": self.p_threshold,
             "outliers": self.outliers, "measured": self.measured, "inflation": self.inflation,
+            "training_scale": num(self.training_scale), "training_p": num(self.training_p),
             "per_kind": {k.kind: {"scale": num(k.scale), "nis": num(k.nis), "dof": k.dof,
                                   "p_value": num(k.p_value), "points": k.points,
                                   "outliers": k.outliers, "flagged": k.flagged}
@@ -178,7 +193,7 @@ def check(est: Estimate, kinds: np.ndarray | None = None, p_threshold: float = 1
         raise EstimationError(f"consistency kinds: expected ({n},) one per point, got {kinds.shape}")
     if rows is not None and not rows.fits(problem):
         raise EstimationError("consistency rows: made for another noise model than the estimate's problem")
-    meas = whiten_measurements(problem, rows)
+    meas = whiten_measurements(problem, rows, est.corrections)  # at the estimate (estimation.seam)
     idx = meas.index
     residual = np.einsum("mij,mj->mi", meas.W, est.corrections[idx]) - meas.z
     out = est.outlier[idx] | (est.weights[idx] <= 2.0 * OUTLIER_WEIGHT)

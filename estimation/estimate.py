@@ -171,7 +171,10 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
     else:
         prior.check(problem)
     chain, ordering = prior.chain, prior.ordering
-    meas = whiten_measurements(problem, prior.whitening(problem))
+    rows = prior.whitening(problem)
+    meas = whiten_measurements(problem, rows)
+    seam = bool(problem.seam_crossing[meas.index].any())
+    z_lin = meas.z  # the measurements the current factorisation was built with
     everyone = np.arange(meas.index.size)
     pose = prior.nominal  # the first linearisation: theta = 0
     weights = np.ones(meas.index.size)
@@ -190,6 +193,13 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
     while True:
         at = evaluate(meas, pose, theta, deviations, problem.p_wobj)
         corrections, residual, mismatch = at.corrections, at.residual, at.mismatch
+        moved = 0.0  # whitened change of the seam points' crossing term since the last iterate
+        if seam:  # the measurements at this iterate (estimation.seam): a fixed point in z
+            z = whiten_measurements(problem, rows, corrections).z
+            residual = residual - (z - meas.z)
+            moved = float(np.abs(z - meas.z).max(initial=0.0))
+            mismatch = max(mismatch, float(np.abs(z - z_lin).max(initial=0.0)))
+            meas = Measurements(meas.index, meas.rows, meas.W, z)
         if robust:  # the weights follow the predictive norms (without a loss: reported, at the end)
             if covariance is None or covariance[0] is not solution:
                 covariance = (solution, *posterior_covariances(solution.blocks, chain, pose.C))
@@ -199,7 +209,7 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
         next_step = np.inf if previous is None else (
             2.0 * np.linalg.norm(theta[3:] - pose.theta[3:])
             * np.abs(residual - previous).max(initial=0.0))
-        consistent = mismatch < tol or next_step < tol
+        consistent = (mismatch < tol or next_step < tol) and moved < tol
         new_weights = weights
         # Weights only from an iterate that needs no further step (the nonlinear optimum of
         # the current weights): solved at the first linearisation (theta = 0), a placement
@@ -228,12 +238,16 @@ def estimate(problem: EstimationProblem, settings: EstimationSettings | None = N
             previous = residual
             continue
         if mismatch >= RELINEARISE or pending:
-            pose, weights, changed = linearise_pose(theta, problem.p_wobj), new_weights, everyone
+            if not (seam and at.mismatch < tol):  # else the pose rows are exact: only z is refreshed
+                pose = linearise_pose(theta, problem.p_wobj)
+            weights, changed = new_weights, everyone
         else:
             weights = weights.copy()
             weights[reweight] = new_weights[reweight]
             changed = reweight
-        lin = linearise_measurements(meas, pose, weights)
+        if seam and changed is not everyone:
+            changed = everyone  # every point's z moved with the iterate
+        lin, z_lin = linearise_measurements(meas, pose, weights), meas.z
         changed = np.unique(groups.group[changed])
         rebuilt = measurement_factors(meas, lin, groups, n, changed)
         for slot, factor in zip(changed.tolist(), rebuilt, strict=True):

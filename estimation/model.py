@@ -24,6 +24,7 @@ from pathcorr.errors import EstimationError
 from pathcorr.geometry import correction_between, correction_pose, exp_so3, skew
 
 from .problem import EstimationProblem
+from .seam import crossing_shift
 
 
 def pose_from_theta(theta: np.ndarray) -> np.ndarray:
@@ -134,10 +135,27 @@ def whitening(problem: EstimationProblem) -> Whitening:
     return Whitening(index, rows, W_own, W, (measured, problem.cov, problem.R_wobj_train))
 
 
-def whiten_measurements(problem: EstimationProblem,
-                        rows: Whitening | None = None) -> Measurements:
+def whiten_measurements(problem: EstimationProblem, rows: Whitening | None = None,
+                        corrections: np.ndarray | None = None) -> Measurements:
     """The whitened measurements of ``problem`` with the rows ``rows`` of its noise model
-    (:func:`whitening` of ``problem`` when None)."""
+    (:func:`whitening` of ``problem`` when None).
+
+    With ``corrections`` (N, 6) (an iterate's full corrections, work-object axes) the seam
+    points' (``problem.seam_crossing``) crossing term at them is taken off the measurement
+    (:mod:`estimation.seam`), so the rows stay linear in the correction: ``z = L^-1 P (dx - q)``.
+    """
     rows = whitening(problem) if rows is None else rows
-    z = np.einsum("mij,mj->mi", rows.W_own, problem.dx[rows.index])
-    return Measurements(index=rows.index, rows=rows.rows, W=rows.W, z=z)
+    return Measurements(index=rows.index, rows=rows.rows, W=rows.W,
+                        z=whitened_z(problem, rows.W_own, rows.index, corrections))
+
+
+def whitened_z(problem: EstimationProblem, W_own: np.ndarray, index: np.ndarray,
+               corrections: np.ndarray | None = None) -> np.ndarray:
+    """``z`` (M, 6) of the points ``index`` (M,) with their rows ``W_own`` (M, 6, 6):
+    ``L^-1 P dx``, less the seam crossing term at ``corrections`` (N, 6) when given
+    (:func:`whiten_measurements`)."""
+    dx = problem.dx[index]
+    if corrections is not None and problem.seam_crossing[index].any():
+        dx = dx - crossing_shift(corrections[index], problem.R_wobj_train[index],
+                                 problem.seam_crossing[index])
+    return np.einsum("mij,mj->mi", W_own, dx)

@@ -70,6 +70,10 @@ class EstimationProblem:
             ``cov`` of each point are given (its training frame) to work-object axes;
             None (default) means they are in work-object axes. Outputs are always in
             work-object axes.
+        seam_crossing: (N,) bool, the points that measure where their seam (the line along
+            their training frame's x through the point) crosses their plane x = 0, so their
+            measured y, z carry the second-order term of :mod:`estimation.seam`; such a
+            point's x must not be measured. None (default): no point.
     """
 
     p_wobj: np.ndarray
@@ -83,6 +87,7 @@ class EstimationProblem:
     deviation_sigma: np.ndarray
     correlation_length: float | np.ndarray
     R_wobj_train: np.ndarray | None = None
+    seam_crossing: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         p = _as_array("p_wobj", self.p_wobj, (None, 3), float)
@@ -142,6 +147,12 @@ class EstimationProblem:
                                   f"{feature[i]} share arclength {arclength[i]}; they must be "
                                   "distinct within a feature")
 
+        seam = (np.zeros(n, dtype=bool) if self.seam_crossing is None
+                else _as_array("seam_crossing", self.seam_crossing, (n,), bool))
+        if np.any(seam & dof_mask[:, 0]):
+            i = int(np.argmax(seam & dof_mask[:, 0]))
+            raise EstimationError(f"EstimationProblem.seam_crossing: point {i} measures x, so it "
+                                  "measures no seam crossing")
         measured = valid[:, None] & dof_mask
         if not np.all(np.isfinite(dx[measured])):
             i = int(np.argwhere(measured & ~np.isfinite(dx))[0, 0])
@@ -166,7 +177,7 @@ class EstimationProblem:
                         ("dof_mask", dof_mask), ("dx", np.where(measured, dx, 0.0)),
                         ("valid", valid), ("cov", cov), ("placement_sigma", placement),
                         ("deviation_sigma", deviation), ("correlation_length", length),
-                        ("R_wobj_train", frames)):
+                        ("R_wobj_train", frames), ("seam_crossing", seam)):
             object.__setattr__(self, name, _frozen(a))
 
     @property

@@ -47,7 +47,7 @@ from .estimate import RELINEARISE, Estimate, estimate, finished, next_weights
 from .factors import factor_groups, measurement_factors
 from .linearised import LinearisedMeasurements, evaluate, gradient_mismatch, linearise_measurements
 from .marginals import JointBlocks, posterior_covariances
-from .model import Measurements, Whitening, whiten_measurements, whitening
+from .model import Measurements, Whitening, whiten_measurements, whitened_z, whitening
 from .predictive import predictive_norm
 from .problem import EstimationProblem, EstimationSettings
 
@@ -153,7 +153,8 @@ class _Run:
         self.sel = np.flatnonzero(problem.valid[rows.index])  # the run's measured points in rows
         index = rows.index[self.sel]
         self.meas = Measurements(index=index, rows=rows.rows[self.sel], W=rows.W[self.sel],
-                                 z=np.einsum("mij,mj->mi", rows.W_own[self.sel], problem.dx[index]))
+                                 z=whitened_z(problem, rows.W_own[self.sel], index))
+        self.W_own = rows.W_own[self.sel]
         self.position = self.chain.position[self.meas.index]
         self.n = problem.n_points
         self.change: lowrank.Update | None = None
@@ -206,6 +207,7 @@ def estimate_shared(problem: EstimationProblem, settings: EstimationSettings | N
     if not run.factorise(weights):
         return estimate(problem, settings, prior=shared.prior), "own: ill-conditioned update"
     lin = linearise_measurements(meas, pose, weights)
+    seam, z_lin = bool(problem.seam_crossing[meas.index].any()), meas.z
     solution = run.solution(lin)
     theta, deviations = solution
     previous = None
@@ -215,25 +217,37 @@ def estimate_shared(problem: EstimationProblem, settings: EstimationSettings | N
     while True:
         at = evaluate(meas, pose, theta, deviations, problem.p_wobj)
         corrections, residual, mismatch = at.corrections, at.residual, at.mismatch
+        moved = 0.0
+        if seam:  # as estimate(): the measurements at this iterate (estimation.seam)
+            z = whitened_z(problem, run.W_own, meas.index, corrections)
+            residual = residual - (z - meas.z)
+            moved = float(np.abs(z - meas.z).max(initial=0.0))
+            mismatch = max(mismatch, float(np.abs(z - z_lin).max(initial=0.0)))
+            meas = Measurements(meas.index, meas.rows, meas.W, z)
         if robust:
             norm = predictive_norm(meas, residual, weights, run.covariances(blocks=False)[1])
         next_step = np.inf if previous is None else (
             2.0 * np.linalg.norm(theta[3:] - pose.theta[3:]) * np.abs(residual - previous).max(initial=0.0))
-        consistent = mismatch < tol or next_step < tol
+        consistent = (mismatch < tol or next_step < tol) and moved < tol
         new_weights = weights
+        pending = False
+        # estimate() relinearises the pose where the rows are not exact; with exact pose rows
+        # and only the seam points' z moved it refreshes z, which this factorisation can do too
+        refresh = seam and at.mismatch < tol
         if robust and consistent:
             exact = mismatch < tol
             new_weights = next_weights(norm, weights, rejected, exact, settings)
-            if not exact and np.any((norm > settings.outlier_threshold) & ~rejected):
+            pending = not exact and bool(np.any((norm > settings.outlier_threshold) & ~rejected))
+            if pending and not refresh:
                 return estimate(problem, settings, prior=shared.prior), "own: relinearised"
         reweight = np.flatnonzero(np.abs(new_weights - weights) >= tol)
-        if reweight.size == 0 and consistent:
+        if reweight.size == 0 and consistent and not pending:
             converged = True
             break
         if iteration == settings.max_iterations:
             break
         iteration += 1
-        if reweight.size == 0 and mismatch < RELINEARISE:
+        if reweight.size == 0 and mismatch < RELINEARISE and not pending:
             g_theta, g_meas = gradient_mismatch(meas, lin, problem.p_wobj, theta, deviations, residual,
                                                 weights)
             g = np.zeros((n + 1, 6))
@@ -242,13 +256,16 @@ def estimate_shared(problem: EstimationProblem, settings: EstimationSettings | N
             theta, deviations = solution[0] - step[n], solution[1] - step[:n][run.chain.position]
             previous = residual
             continue
-        if mismatch >= RELINEARISE:
-            return estimate(problem, settings, prior=shared.prior), "own: relinearised"
-        weights = weights.copy()
-        weights[reweight] = new_weights[reweight]
+        if mismatch >= RELINEARISE or pending:
+            if not refresh:
+                return estimate(problem, settings, prior=shared.prior), "own: relinearised"
+            weights = new_weights
+        else:
+            weights = weights.copy()
+            weights[reweight] = new_weights[reweight]
         if not run.factorise(weights):
             return estimate(problem, settings, prior=shared.prior), "own: ill-conditioned update"
-        lin = linearise_measurements(meas, pose, weights)
+        lin, z_lin = linearise_measurements(meas, pose, weights), meas.z
         solution = run.solution(lin)
         theta, deviations = solution
         previous = None

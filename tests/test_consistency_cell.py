@@ -74,7 +74,9 @@ def test_on_mismatch_flag_inflate_refuse(cell):
         runs[action] = _consistency(c, 1, seed=2, wrap=_noisier(cell, 40.0))[0]
     flag, inflate, refuse = runs["flag"], runs["inflate"], runs["refuse"]
     assert flag.consistency.flagged and flag.consistency.action == "flag"
-    assert flag.consistency.message.startswith("model mismatch:")
+    # the training (40x its angle noise) and the run's own residuals both say so
+    assert flag.consistency.message.startswith("training mismatch:")
+    assert "residual scale" in flag.consistency.message
     scale = flag.consistency.scale
     assert scale > 1.2 and inflate.consistency.scale == pytest.approx(scale)
     np.testing.assert_allclose(inflate.estimate.corrections, flag.estimate.corrections)
@@ -89,7 +91,7 @@ def test_on_mismatch_flag_inflate_refuse(cell):
         assert sum(r.status in APPLIED for r in t.rows) <= sum(r.status in APPLIED for r in before)
     archived = outcome_result(refuse.estimate, refuse.tables, consistency=refuse.consistency)
     attrs = archived.attrs["consistency"]
-    assert attrs["flagged"] is True and attrs["action"] == "refuse" and attrs["message"].startswith("model")
+    assert attrs["flagged"] is True and attrs["action"] == "refuse" and attrs["message"].startswith("training mismatch")
     assert set(attrs["per_kind"]) == {"step", "lap", "fillet"}
     assert refuse.consistency.action == "refuse"
     rows = [r for t in refuse.tables.values() for r in t.rows]
@@ -98,13 +100,16 @@ def test_on_mismatch_flag_inflate_refuse(cell):
 
 @pytest.mark.slow
 def test_flag_rates_over_200_runs(cell):
-    """Acceptance (issue 15, item 5). Measured with seed 0 (benchmarks/consistency.py): nominal
-    0.0 % flagged; 5x feature noise 42.5 % (not the 99 % asked: the run's data cannot tell
-    more, see docs/estimation.md), so this asserts what holds: at most 2 % false alarms and
-    a clear rise under 5x feature noise, where the step kind shows it."""
+    """Acceptance (issue 15, item 5): at most 2 % false alarms, at least 99 % of the runs flagged
+    under 5x feature noise. The run's own residuals see it in about half the runs (the step
+    kind; one run's data cannot tell more, docs/estimation.md); its training's angle residuals
+    (pathcorr/correction/training_check.py) see it, and a flagged training flags every run."""
     nominal = [r.consistency for r in _consistency(cell, 200)]
     assert np.mean([c.flagged for c in nominal]) <= 0.02
     noisy = [r.consistency for r in _consistency(cell, 200, wrap=_noisier(cell, 5.0))]
-    assert np.mean([c.flagged for c in noisy]) >= 0.3
+    assert np.mean([c.flagged for c in noisy]) >= 0.99
+    assert all(c.training_scale > 3.0 for c in noisy) and all(c.training_scale < 1.3 for c in nominal)
+    own = [c for c in noisy if "residual scale" in c.message]  # the run's own check as before
+    assert len(own) >= 0.3 * len(noisy)
     step = [k.scale for c in noisy for k in c.per_kind if k.kind == "step"]
     assert np.mean(step) > 1.2

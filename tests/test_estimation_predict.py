@@ -36,7 +36,7 @@ def with_query_points(problem, feature, arclength, p_wobj):
     extra = {"p_wobj": p_wobj, "feature": feature, "arclength": arclength,
              "dof_mask": np.zeros((q, 6), dtype=bool), "dx": np.full((q, 6), np.nan),
              "valid": np.zeros(q, dtype=bool), "cov": np.zeros((q, 6, 6)),
-             "R_wobj_train": np.broadcast_to(np.eye(3), (q, 3, 3))}
+             "R_wobj_train": np.broadcast_to(np.eye(3), (q, 3, 3)), "seam_crossing": np.zeros(q, dtype=bool)}
     return EstimationProblem(**fields | {k: np.concatenate([fields[k], v])
                                          for k, v in extra.items()})
 

@@ -18,7 +18,7 @@ from estimation.synthetic import make_layout, random_dofs, sample
 N = 60
 
 
-def _runs(seed: int, count: int):
+def _runs(seed: int, count: int, seam: bool = False):
     """Random runs of one layout, in fours: a pose correction 0.05x its prior with three
     gross outliers (rejected on the shared factorisation: the iterate is its own
     linearisation), 1x without outliers, 1x with outliers (a rejection waits for a
@@ -37,13 +37,17 @@ def _runs(seed: int, count: int):
         bad = rng.choice(np.flatnonzero(valid), 3, replace=False)
         if k % 4 != 1:
             dx[bad] += np.where(problem.dof_mask[bad], rng.choice([-1, 1], (3, 6)) * 3e-3, 0.0)
-        runs.append(dataclasses.replace(problem, dx=dx))
+        # seam: every point without a measured x takes its seam crossing (estimation.seam)
+        seam_crossing = ~problem.dof_mask[:, 0] if seam else None
+        runs.append(dataclasses.replace(problem, dx=dx, seam_crossing=seam_crossing))
     return layout, runs
 
 
-@pytest.mark.parametrize("robust", ["huber", "cauchy", "none"])
-def test_shared_equals_per_run(robust: str) -> None:
-    _, runs = _runs(7, 16)
+@pytest.mark.parametrize(("robust", "seam"), [("huber", False), ("cauchy", False), ("none", False),
+                                             ("huber", True), ("none", True)])
+def test_shared_equals_per_run(robust: str, seam: bool) -> None:
+    _, runs = _runs(7, 16, seam)
+    assert not seam or all(p.seam_crossing.sum() > 10 for p in runs)
     settings = EstimationSettings(robust=robust)
     prior = prepare_prior(runs[0])
     shared = share(runs[0], prior)

@@ -23,6 +23,7 @@ from pathcorr.correction.pointwise import (
     apply,
     range_ratio,
 )
+from pathcorr.correction.training_check import TrainingConsistency
 from pathcorr.errors import EstimationError, TrainingError
 from pathcorr.features import extract_batch
 from pathcorr.geometry import correction_between, dof_indices, rotate_correction
@@ -202,6 +203,7 @@ def estimation_problem(cell: Cell, corrections: PointCorrections, cov: np.ndarra
         placement_sigma=np.maximum(wobj.placement_sigma, PRIOR_FLOOR),
         deviation_sigma=np.maximum(wobj.production_sigma, PRIOR_FLOOR),
         correlation_length=wobj.correlation_length,
+        seam_crossing=~mask[:, 0],  # x not measured: the robot stays in the plane x = 0 (estimation.seam)
     )
 
 
@@ -239,14 +241,19 @@ def refused(tables: dict) -> dict:
             for name, t in tables.items()}
 
 
-def checked(cell: Cell, est: Estimate, prior: PriorGraph | None = None) -> tuple[Estimate, Consistency]:
+def checked(cell: Cell, est: Estimate, prior: PriorGraph | None = None,
+            training: TrainingConsistency | None = None) -> tuple[Estimate, Consistency]:
     """The run-level consistency check of ``est`` with the cell's ``[estimation]`` settings
-    (``prior``: the estimate's program-only graph, whose whitening rows it reuses),
-    and the estimate the tables use: under ``on_mismatch = "inflate"`` a flagged run's
-    covariances times :attr:`Consistency.inflation` (the largest flagged scale squared)."""
+    (``prior``: the estimate's program-only graph, whose whitening rows it reuses), joined
+    with its ``training``'s (:mod:`pathcorr.correction.training_check`; a flagged training
+    flags the run), and the estimate the tables use: under ``on_mismatch = "inflate"`` a
+    flagged run's covariances times :attr:`Consistency.inflation` (the largest flagged scale
+    of the run squared)."""
     config = cell.estimation
     rows = prior.whitening(est.problem) if prior is not None else None
     result = check(est, section_kinds(cell), config.consistency_p, rows)
+    if training is not None:
+        result = result.with_training(training.scale, training.p_value, training.flagged, training.message)
     action = config.on_mismatch if result.flagged else "none"
     if action == "inflate" and result.inflation > 1.0:
         est = inflated(est, result.inflation)
@@ -266,6 +273,7 @@ def process_run(
     features: Features | None = None,
     prior_for: Callable[[EstimationProblem], PriorGraph] | None = None,
     failed: Mapping[int, str] | None = None,
+    training: TrainingConsistency | None = None,
 ) -> RunResult:
     """The whole pipeline on one run: features, eq. 8, joint estimate, per-robot tables.
 
@@ -275,7 +283,8 @@ def process_run(
     to start from already extracted features (batch recomputation). ``prior_for(problem)``
     gives the estimation's program-only graph, prepared once per cell by the caller.
     ``failed`` maps points that failed before the run's profiles (untrained, not reached) to
-    their reasons; those and the points whose reported pose is absurd
+    their reasons; ``training`` is the trainings' own check (:func:`checked`); those and the
+    points whose reported pose is absurd
     (:func:`pathcorr.correction.isolation.gate_offsets`) have no measurement: the estimate
     fills them, ``corrections.features.reason`` says why.
     """
@@ -289,7 +298,8 @@ def process_run(
         corrections = correct_features(cell, model, features, T_wobj_tcp_reported)
     problem = estimation_problem(cell, corrections, cov)
     prior = prior_for(problem) if prior_for is not None else None
-    est, consistency = checked(cell, estimate(problem, settings or EstimationSettings(), prior=prior), prior)
+    est, consistency = checked(cell, estimate(problem, settings or EstimationSettings(), prior=prior), prior,
+                               training)
     tables = distribute(est) if distribute is not None else {}
     if consistency.action == "refuse":
         tables = refused(tables)

@@ -26,6 +26,7 @@ from pathcorr.correction.pipeline import PriorCache, RunResult, process_run
 from pathcorr.correction.point_noise import cell_feature_noise, correction_covariances
 from pathcorr.correction.pointwise import CorrectionModel
 from pathcorr.correction.training import PointTraining, train_from_samples
+from pathcorr.correction.training_check import TrainingConsistency, check_training
 from pathcorr.errors import NoRunError, OutOfOrderError, PathcorrError, TrainingError, UnknownPointError
 from pathcorr.features import extract
 from pathcorr.kinematics.configuration import Configuration
@@ -94,6 +95,7 @@ class Station:
         self._training: _Collecting | None = None
         self._run: _Collecting | None = None
         self._models: tuple[CorrectionModel, np.ndarray] | None = None
+        self._training_check: tuple[tuple, TrainingConsistency] | None = None
         self._plan: CellPlan | None = None
         self._prior = PriorCache()
         # The sensor's feature noise, characterised once from the cell's sensor figures.
@@ -170,6 +172,16 @@ class Station:
                             correction_covariances(self.cell, trainings, self.feature_noise))
         return self._models
 
+    def training_check(self) -> TrainingConsistency:
+        """The trainings' own consistency with the feature noise (:mod:`pathcorr.correction.training_check`),
+        once per training set."""
+        models = self.correction_models()
+        if self._training_check is None or self._training_check[0] is not models:
+            names = [p.name for p in self.cell.measurement.points]
+            self._training_check = (models, check_training(names, self.trainings, self.feature_noise,
+                                                           self.cell.estimation.consistency_p))
+        return self._training_check[1]
+
     def planning(self) -> CellPlan:
         """The application programs' planning (limits, reach), prepared once per cell."""
         if self._plan is None:
@@ -243,7 +255,8 @@ class Station:
         result = process_run(self.cell, model, cov, profiles, reported, run_id=run_id,
                              workobject=run.workobject, settings=self.settings,
                              distribute=lambda est: distribute(plan, est, last), prior_for=self._prior,
-                             failed={**changed, **run.failed, **self.untrained})
+                             failed={**changed, **run.failed, **self.untrained},
+                             training=self.training_check())
         self.runs.append(result)
         if self.on_run is not None and self.untrained:  # the archive keeps complete trainings only
             log.warning("run %d not archived: points %s are untrained", result.run_id,

@@ -52,6 +52,7 @@ from pathcorr.correction.pipeline import (
 from pathcorr.correction.point_noise import correction_covariances
 from pathcorr.correction.pointwise import CorrectionModel
 from pathcorr.correction.training import PointTraining
+from pathcorr.correction.training_check import TrainingConsistency, check_training
 from pathcorr.errors import CellError, EstimationError, PlanningError, TrainingError
 from pathcorr.stats import rms
 from planner.distribute import CellPlan, distribute, plan_cell
@@ -134,6 +135,8 @@ class Context:
     """The estimation's program-only graph, checked against every run's problem."""
     shared: SharedCache = field(default_factory=SharedCache, repr=False)
     """The estimation's factorisation shared by the runs of this training (:mod:`estimation.shared`)."""
+    training: TrainingConsistency | None = None
+    """The training's own consistency check (:mod:`pathcorr.correction.training_check`)."""
 
 
 def segment_sizes(cell: Cell) -> tuple[int, ...]:
@@ -163,7 +166,8 @@ def build_context(cell: Cell, training_id: str, trainings: tuple[PointTraining, 
     held = tuple(p.name for p in cell.applications if cell.robot(p.robot).on_reject == "last_good")
     return Context(cell, CorrectionModel.from_trainings(trainings),
                    correction_covariances(cell, trainings, noise),
-                   np.stack([p.R_wobj_train for p in cell.measurement.points]), plan, held)
+                   np.stack([p.R_wobj_train for p in cell.measurement.points]), plan, held,
+                   training=check_training(names, trainings, noise, cell.estimation.consistency_p))
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,7 +201,7 @@ def recompute_run(ctx: Context, settings: EstimationSettings, features: Features
         est, path = estimate(problem, settings, prior=prior), "own"
     else:
         est, path = estimate_shared(problem, settings, common)
-    est, consistency = checked(ctx.cell, est, prior)
+    est, consistency = checked(ctx.cell, est, prior, ctx.training)
     tables = distribute(ctx.plan, est) if ctx.plan is not None else {}
     return Recomputed(corrections, est, refused(tables) if consistency.action == "refuse" else tables,
                       consistency, path)
