@@ -16,6 +16,7 @@ import pytest
 
 from pathcorr import geometry
 from pathcorr.interface import codec, fields
+from pathcorr.interface import line_messages as lm
 from pathcorr.interface import messages as m
 from pathcorr.interface.errors import DecodeError, ErrorCode
 
@@ -48,6 +49,20 @@ EXAMPLES: dict[str, tuple[int, m.Message]] = {
                             m.RunState.READY)),
     "out-of-order": (11, m.ErrorReply(ErrorCode.OUT_OF_ORDER, m.MsgType.MEASURE_POINT,
                                       "MEASURE_POINT is not legal in state READY")),
+    # the line session (docs/protocol.md, "Lines")
+    "select-station": (2, m.Select("respot", "weld")),
+    "refind-begin": (3, lm.RefindBegin("respot", "WBX-000123")),
+    "refind": (4, lm.Refind(1, "T1", lm.RefindStatus.FOUND, (99.5, 10.25, 0.375))),
+    "refind-not-found": (5, lm.Refind(2, "T2", lm.RefindStatus.NOT_FOUND, (0.0, 0.0, 0.0))),
+    "refind-end": (10, lm.RefindEnd()),
+    "station-request": (11, lm.StationRequest("respot", "WBX-000123")),
+    "station": (11, lm.Station("respot", "WBX-000123", 7, m.RunState.READY,
+                               (0.25, -0.5, 0.75, 0.0625, 0.0, -0.125),
+                               (0.125, 0.125, 0.0625, 0.015625, 0.015625, 0.03125), 0, "",
+                               (lm.RefindRow(1, "T1", lm.RefindStatus.FOUND, 0.5, 4.5),
+                                lm.RefindRow(2, "T2", lm.RefindStatus.NOT_FOUND, 0.0, 0.0)))),
+    "not-measured": (12, m.ErrorReply(ErrorCode.NOT_MEASURED, m.MsgType.REFIND_BEGIN,
+                                      "REFIND_BEGIN: WBX-000999: never measured here (or forgotten)")),
 }
 """Example name -> (sequence number, message), in the order of the page's transcript."""
 
@@ -106,7 +121,7 @@ def test_doc_rejected_example_gives_its_error(name):
 
 
 @pytest.mark.parametrize("enum", [m.MsgType, ErrorCode, m.SessionState, m.TrainStatus,
-                                  m.RunState, m.CorrectionStatus])
+                                  m.RunState, m.CorrectionStatus, lm.RefindStatus])
 def test_doc_enum_table_matches_code(enum):
     rows = _table(f"enum: {enum.__name__}")
     assert [(int(r[0], 0), r[1]) for r in rows] == [(e.value, e.name) for e in enum]
@@ -132,7 +147,8 @@ def _doc_type(kind) -> str:
     return f"u{8 * kind.size}"
 
 
-@pytest.mark.parametrize("cls", [*m.MESSAGES.values(), m.CorrectionRow], ids=lambda c: c.__name__)
+@pytest.mark.parametrize("cls", [*lm.ALL_MESSAGES.values(), m.CorrectionRow, lm.RefindRow],
+                         ids=lambda c: c.__name__)
 def test_doc_layout_table_matches_code(cls):
     layout = fields.layout(cls)
     if not layout:

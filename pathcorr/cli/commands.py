@@ -169,6 +169,8 @@ def serve(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if getattr(args, "line", None) is not None:
+        return serve_line(args)
     cell = load_cell(args.cell)
     iface = cell.interface
     device = args.serial or (iface.serial_device if iface.transport == "serial" else "")
@@ -200,6 +202,8 @@ def robot_sim(args: argparse.Namespace) -> int:
     from pathcorr.simulation.robot_sim import application_robot, measurement_robot, report_json, report_text
     from pathcorr.simulation.sensor_source import SimulatedSensor
 
+    if getattr(args, "line", None) is not None:
+        return robot_sim_line(args)
     cell = load_cell(args.cell)
     cell.robot(args.robot)
     if args.json:
@@ -219,6 +223,73 @@ def robot_sim(args: argparse.Namespace) -> int:
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(report_json(report), fh, indent=1)
+        print(f"\nwrote {args.json}")
+    return 0
+
+
+def serve_line(args: argparse.Namespace) -> int:
+    """``pathcorr serve --line``: one server for the robots of every station of a line."""
+    from pathcorr.correction.station import Station
+    from pathcorr.interface.line_server import run_line_server
+    from pathcorr.line.loader import load_line
+    from pathcorr.simulation.line_world import LineSensor
+
+    if args.cell:
+        print("pathcorr: serve --line takes the cell from the line file (--cell is for a single cell)",
+              file=sys.stderr)
+        return 1
+    line = load_line(None if args.line == "default" else args.line)
+    iface = line.cell.interface
+    device = args.serial or (iface.serial_device if iface.transport == "serial" else "")
+    if not args.no_archive:
+        print("pathcorr serve --line: not archived: a line's work objects have no archive record yet "
+              "(docs/lines.md); --no-archive silences this", flush=True)
+    station = Station(line.cell, LineSensor(line, args.seed))
+    port = iface.port if args.port is None else args.port
+    return run_line_server(line, station, args.host or iface.host, port, device,
+                           announce=lambda text: print(f"pathcorr serve: listening on {text}", flush=True))
+
+
+def robot_sim_line(args: argparse.Namespace) -> int:
+    """``pathcorr robot-sim --line``: a robot of one station of a line, work object by work object."""
+    import json
+
+    from pathcorr.errors import CellError
+    from pathcorr.interface.client import Client, SerialLink, TcpLink
+    from pathcorr.line.loader import load_line
+    from pathcorr.simulation.line_robot_sim import (
+        line_report_json,
+        line_report_text,
+        measurement_robot,
+        station_robot,
+    )
+    from pathcorr.simulation.line_world import LineWorld
+
+    line = load_line(None if args.line == "default" else args.line)
+    cell = line.cell
+    station = line.station(args.station) if args.station else line.stations[0]
+    robots = (cell.sensor.robot,) * station.measures + line.station_robots(station)
+    if args.robot not in robots:
+        raise CellError(f"station {station.name!r}: no robot {args.robot!r}; valid: {', '.join(robots)}")
+    if args.json:
+        from pathcorr.places import check_file
+
+        check_file(args.json, "--json")
+    workobjects = [w for w in (args.workobject or "WO-0001").split(",") if w]
+    iface = cell.interface
+    link = (SerialLink(args.serial, iface.baudrate) if args.serial else
+            TcpLink(args.host or iface.host, iface.port if args.port is None else args.port))
+    wait = args.wait or 120.0
+    with Client(link) as client:
+        if args.robot == cell.sensor.robot:
+            report = measurement_robot(client, line, workobjects, wait)
+        else:
+            report = station_robot(client, line, station, args.robot, LineWorld(line, args.seed), workobjects,
+                                   wait)
+    print(line_report_text(report))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(line_report_json(report), fh, indent=1)
         print(f"\nwrote {args.json}")
     return 0
 

@@ -174,12 +174,20 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--serial", default=None, metavar="DEVICE",
                        help="also serve this serial device (default: the cell's, if its transport is serial)")
     serve.add_argument("--seed", type=SEED, default=None, help="simulator seed (default: the cell's seed)")
+    serve.add_argument("--line", nargs="?", const="default", default=None, metavar="LINE.toml",
+                       help="serve a line instead (default: the embedded default line): the robots of every "
+                            "station, re-finds downstream (docs/lines.md, docs/protocol.md)")
     _archive_options(serve, "archive the cell, every training set and every finished run")
     serve.set_defaults(func=commands.serve)
     sim = sub.add_parser("robot-sim", help="run a robot of the cell against a running server: the "
                          "measurement robot trains and measures, an application robot gets its corrections")
     sim.add_argument("--cell", default=None, help="cell file (default: the embedded default cell)")
     sim.add_argument("--robot", required=True, help="robot name of the cell")
+    sim.add_argument("--line", nargs="?", const="default", default=None, metavar="LINE.toml",
+                     help="a robot of a line's station against a line server (default: the embedded default "
+                          "line); --workobject then takes comma-separated ids, worked through in order")
+    sim.add_argument("--station", default=None, help="with --line: the robot's station (default: the "
+                                                     "measurement station)")
     sim.add_argument("--host", default=None, help="server address (default: the cell's [interface] host)")
     sim.add_argument("--port", type=PORT, default=None, help="server TCP port (default: the cell's)")
     sim.add_argument("--serial", default=None, metavar="DEVICE",

@@ -18,6 +18,7 @@ from typing import Protocol
 import serial
 
 from pathcorr.errors import ProtocolError
+from pathcorr.interface import line_messages as lm
 from pathcorr.interface import messages as m
 from pathcorr.interface.codec import (
     BUSY_RETRY_S,
@@ -232,3 +233,19 @@ class Client:
     def corrections(self, robot: str, program: str = "", workobject: str = "", point_no: int = 0,
                     point: str = "") -> m.Corrections:
         return self.request(m.CorrectionsRequest(robot, program, workobject, point_no, point))
+
+    # ------------------------------------------------------------ the line's requests
+    def refind_begin(self, station: str, workobject: str) -> m.Ack:
+        return self.request(lm.RefindBegin(station, workobject))
+
+    def refind(self, point_mm: Sequence[float] | None, refind_no: int = 0, refind: str = "") -> m.Ack:
+        """One re-find: the feature point found (mm, work-object frame), or None: not found."""
+        if point_mm is None:
+            return self.request(lm.Refind(refind_no, refind, lm.RefindStatus.NOT_FOUND, (0.0, 0.0, 0.0)))
+        return self.request(lm.Refind(refind_no, refind, lm.RefindStatus.FOUND, tuple(map(float, point_mm))))
+
+    def refind_end(self) -> m.Ack:
+        return self.request(lm.RefindEnd())
+
+    def station(self, station: str, workobject: str = "") -> lm.Station:
+        return self.request(lm.StationRequest(station, workobject))

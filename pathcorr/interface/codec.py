@@ -21,12 +21,14 @@ from __future__ import annotations
 
 import binascii
 import struct
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from pathcorr.errors import ProtocolError, unknown_choice
 from pathcorr.interface import fields
 from pathcorr.interface.errors import DecodeError, ErrorCode
-from pathcorr.interface.messages import MESSAGES, PROTOCOL_VERSION, ErrorReply, Message, MsgType
+from pathcorr.interface.line_messages import ALL_MESSAGES, LINE_MESSAGES
+from pathcorr.interface.messages import PROTOCOL_VERSION, ErrorReply, Message, MsgType
 
 START = b"\xa5\x5a"
 """Start marker of every frame."""
@@ -60,16 +62,21 @@ def encode_payload(msg: Message) -> bytes:
     return fields.pack(msg)
 
 
-def decode_payload(msg_type: int, payload: bytes) -> Message:
-    """The message of type ``msg_type`` from its payload bytes.
+def decode_payload(msg_type: int, payload: bytes, messages: Mapping[int, type] = ALL_MESSAGES) -> Message:
+    """The message of type ``msg_type`` from its payload bytes; ``messages``: the types the
+    receiver knows (a station server: :data:`pathcorr.interface.messages.MESSAGES`, without the
+    line extension's).
 
     Raises ProtocolError with UNKNOWN_TYPE, BAD_LENGTH or BAD_FIELD.
     """
-    cls = MESSAGES.get(msg_type)  # type: ignore[call-overload]
+    cls = messages.get(msg_type)  # type: ignore[call-overload]
+    if cls is None and msg_type in LINE_MESSAGES:
+        raise ProtocolError(f"{MsgType(msg_type).name} (0x{msg_type:02X}) is a line message; this server "
+                            "serves one station", ErrorCode.UNKNOWN_TYPE)
     if cls is None:
         raise ProtocolError(
             unknown_choice("message type", f"0x{msg_type:02X}",
-                           [f"0x{t:02X}={t.name}" for t in MESSAGES]),
+                           [f"0x{t:02X}={t.name}" for t in messages]),
             ErrorCode.UNKNOWN_TYPE,
         )
     return fields.unpack(cls, payload)
@@ -126,11 +133,13 @@ class FrameDecoder:
     The result does not depend on how the stream is split into pieces.
     """
 
-    def __init__(self, max_payload: int = MAX_PAYLOAD) -> None:
+    def __init__(self, max_payload: int = MAX_PAYLOAD, messages: Mapping[int, type] = ALL_MESSAGES) -> None:
         if not 0 <= max_payload <= MAX_PAYLOAD:
             raise ProtocolError(f"max_payload must be 0..{MAX_PAYLOAD}; got {max_payload}",
                                 ErrorCode.BAD_FIELD)
         self.max_payload = max_payload
+        self.messages = messages
+        """The message types this receiver knows (others are UNKNOWN_TYPE)."""
         self._buf = bytearray()
         self._garbage = 0
 
@@ -191,7 +200,7 @@ class FrameDecoder:
                                        ErrorCode.BAD_CRC, seq=seq, msg_type=msg_type))
             else:
                 out.append(_frame_or_error(version, msg_type, seq,
-                                           bytes(buf[HEADER_SIZE:total - CRC_SIZE])))
+                                           bytes(buf[HEADER_SIZE:total - CRC_SIZE]), self.messages))
                 del buf[:total]
                 continue
             del buf[:len(START)]
@@ -206,12 +215,13 @@ class FrameDecoder:
             self._garbage = 0
 
 
-def _frame_or_error(version: int, msg_type: int, seq: int, payload: bytes) -> Frame | DecodeError:
+def _frame_or_error(version: int, msg_type: int, seq: int, payload: bytes,
+                    messages: Mapping[int, type]) -> Frame | DecodeError:
     if version != PROTOCOL_VERSION:
         return DecodeError(f"protocol version {version}; this side speaks {PROTOCOL_VERSION}",
                            ErrorCode.VERSION_MISMATCH, seq=seq, msg_type=msg_type)
     try:
-        return Frame(seq, decode_payload(msg_type, payload))
+        return Frame(seq, decode_payload(msg_type, payload, messages))
     except ProtocolError as exc:
         return DecodeError(str(exc), ErrorCode(exc.code), seq=seq, msg_type=msg_type)
 

@@ -42,6 +42,11 @@ class ErrorCode(IntEnum):
     """The server cannot serve the request yet (corrections being computed); retry."""
     INTERNAL = 14
     """The server failed while serving a valid request."""
+    UNKNOWN_STATION = 15
+    """The station name is not a station of the line (line servers)."""
+    NOT_MEASURED = 16
+    """The work object has no usable measurement: never measured, or its measurement run
+    failed or was refused (line servers)."""
 
 
 class DecodeError(ProtocolError):

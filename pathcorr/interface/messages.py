@@ -46,11 +46,16 @@ class MsgType(IntEnum):
     MEASURE_POINT = 0x21
     RUN_END = 0x22
     CORRECTIONS_REQUEST = 0x30
+    REFIND_BEGIN = 0x40
+    REFIND = 0x41
+    REFIND_END = 0x42
+    STATION_REQUEST = 0x43
     ACK = 0x80
     HELLO_REPLY = 0x81
     STATUS = 0x83
     TRAIN_RESULT = 0x92
     CORRECTIONS = 0xB0
+    STATION = 0xC3
     ERROR = 0xFF
 
 
@@ -61,6 +66,8 @@ class SessionState(IntEnum):
     READY = 1
     TRAINING = 2
     MEASURING = 3
+    REFINDING = 4
+    """A line station's re-finds are open (line servers only, ``pathcorr.interface.line_messages``)."""
 
 
 class TrainStatus(IntEnum):
@@ -295,7 +302,8 @@ Message = (Hello | HelloReply | Select | StatusRequest | Status | Abort | Ack | 
            | CorrectionsRequest | Corrections | ErrorReply)
 
 MESSAGES: Mapping[MsgType, type] = {cls.TYPE: cls for cls in Message.__args__}
-"""Every message class by its type byte."""
+"""Every message class of a station server by its type byte (the line's, which a station server
+answers UNKNOWN_TYPE: :data:`pathcorr.interface.line_messages.ALL_MESSAGES`)."""
 
 REPLY_TO: Mapping[MsgType, MsgType] = {
     MsgType.HELLO: MsgType.HELLO_REPLY,
@@ -309,14 +317,18 @@ REPLY_TO: Mapping[MsgType, MsgType] = {
     MsgType.MEASURE_POINT: MsgType.ACK,
     MsgType.RUN_END: MsgType.ACK,
     MsgType.CORRECTIONS_REQUEST: MsgType.CORRECTIONS,
+    MsgType.REFIND_BEGIN: MsgType.ACK,
+    MsgType.REFIND: MsgType.ACK,
+    MsgType.REFIND_END: MsgType.ACK,
+    MsgType.STATION_REQUEST: MsgType.STATION,
 }
-"""The success reply of every request; any request may instead get an ERROR."""
+"""The success reply of every request (the line's too); any request may instead get an ERROR."""
 
 _S = SessionState
 TRANSITIONS: Mapping[tuple[SessionState, MsgType], SessionState] = {
     **{(s, MsgType.HELLO): _S.READY for s in _S},
     **{(s, MsgType.STATUS_REQUEST): s for s in _S},
-    **{(s, MsgType.ABORT): _S.READY for s in (_S.READY, _S.TRAINING, _S.MEASURING)},
+    **{(s, MsgType.ABORT): _S.READY for s in (_S.READY, _S.TRAINING, _S.MEASURING, _S.REFINDING)},
     (_S.READY, MsgType.SELECT): _S.READY,
     (_S.READY, MsgType.TRAIN_BEGIN): _S.TRAINING,
     (_S.TRAINING, MsgType.MEASURE_AT): _S.TRAINING,
@@ -325,6 +337,10 @@ TRANSITIONS: Mapping[tuple[SessionState, MsgType], SessionState] = {
     (_S.MEASURING, MsgType.MEASURE_POINT): _S.MEASURING,
     (_S.MEASURING, MsgType.RUN_END): _S.READY,
     (_S.READY, MsgType.CORRECTIONS_REQUEST): _S.READY,
+    (_S.READY, MsgType.REFIND_BEGIN): _S.REFINDING,
+    (_S.REFINDING, MsgType.REFIND): _S.REFINDING,
+    (_S.REFINDING, MsgType.REFIND_END): _S.READY,
+    (_S.READY, MsgType.STATION_REQUEST): _S.READY,
 }
 """(state, request) -> state after a successful reply; pairs not listed are OUT_OF_ORDER.
 

@@ -140,7 +140,7 @@ class _TcpConnection(asyncio.Protocol):
             return
         transport.get_extra_info("socket").setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)
         self.transport = transport
-        self.link = _Link(Session(self.server.hub, peer), asyncio.get_running_loop(), transport.write,
+        self.link = _Link(self.server.new_session(peer), asyncio.get_running_loop(), transport.write,
                           transport.close, self.server.interface.idle_timeout)
         self.server.connections.add(self)
         log.info("%s: connected", peer)
@@ -193,7 +193,7 @@ class _SerialLine:
                                      parity=serial.PARITY_NONE, stopbits=serial.STOPBITS_ONE,
                                      timeout=0, write_timeout=0)
         self.port, self._out = port, bytearray()
-        self.link = _Link(Session(self.server.hub, f"serial {self.device}"), self._loop, self._send,
+        self.link = _Link(self.server.new_session(f"serial {self.device}"), self._loop, self._send,
                           self._idle, self.server.interface.idle_timeout)
         self._loop.add_reader(port.fileno(), self._readable)
         log.info("serial %s: open at %d baud", self.device, self.baudrate)
@@ -253,6 +253,10 @@ class InterfaceServer:
         self._listeners: list[asyncio.base_events.Server] = []
         self._lines: list[tuple[_SerialLine, asyncio.Task]] = []
 
+    def new_session(self, peer: str) -> Session:
+        """The session of a new connection or serial line (a line server's serve a line)."""
+        return Session(self.hub, peer)
+
     def _background(self, work: Work, done: Done) -> None:
         def finished(f: Future) -> None:
             if not f.cancelled():
@@ -288,11 +292,15 @@ class InterfaceServer:
 
 
 def run_server(station: Station, interface: InterfaceConfig, host: str, port: int,
-               serial_device: str = "", announce: Callable[[str], None] = print) -> int:
-    """Serve until SIGINT or SIGTERM; ``announce`` gets one line per transport once it is up."""
+               serial_device: str = "", announce: Callable[[str], None] = print,
+               make_server: Callable[[], InterfaceServer] | None = None) -> int:
+    """Serve until SIGINT or SIGTERM; ``announce`` gets one line per transport once it is up.
+
+    ``make_server``: builds the server on the running loop (default: ``InterfaceServer(station,
+    interface)``; a line: :class:`pathcorr.interface.line_server.LineServer`)."""
 
     async def main() -> None:
-        server = InterfaceServer(station, interface)
+        server = InterfaceServer(station, interface) if make_server is None else make_server()
         bound_host, bound_port = await server.start_tcp(host, port)
         announce(f"tcp {bound_host}:{bound_port}")
         if serial_device:

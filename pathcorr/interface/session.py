@@ -11,7 +11,8 @@ conversion between the wire's mm/deg and the station's m/rad).
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from typing import ClassVar
 
 from pathcorr.errors import PathcorrError, ProtocolError, StationError, unknown_choice
 from pathcorr.interface import messages as m
@@ -30,6 +31,11 @@ class Session:
     (the transport calls :meth:`flush` after the inter-byte timeout).
     """
 
+    messages: ClassVar[Mapping[int, type]] = m.MESSAGES
+    """The message types this session decodes (others are UNKNOWN_TYPE): a station's."""
+    handlers: ClassVar[Mapping[m.MsgType, Callable]]
+    """The handler of each request type (set below the class)."""
+
     def __init__(self, hub: Hub, peer: str = "") -> None:
         self.hub = hub
         self.peer = peer
@@ -38,7 +44,7 @@ class Session:
         self.cell = ""
         self.program = ""
         self.requests = 0
-        self._decoder = FrameDecoder(hub.max_payload)
+        self._decoder = FrameDecoder(hub.max_payload, self.messages)
         self._last: tuple[Frame, bytes] | None = None
 
     @property
@@ -82,7 +88,7 @@ class Session:
         """The reply to one decoded request; the state advances only when it succeeds."""
         try:
             after = m.next_state(self.state, msg.TYPE)
-            reply = _HANDLERS[msg.TYPE](self, msg)
+            reply = self.handlers[msg.TYPE](self, msg)
         except ProtocolError as exc:
             return error_reply(exc, msg.TYPE)
         except StationError as exc:
@@ -175,6 +181,7 @@ _HANDLERS: dict[m.MsgType, Callable[[Session, m.Message], m.Message]] = {
     m.MsgType.RUN_END: Session._run_end,
     m.MsgType.CORRECTIONS_REQUEST: Session._corrections,
 }
+Session.handlers = _HANDLERS
 
 
 def _configuration(text: str, what: str) -> Configuration | None:

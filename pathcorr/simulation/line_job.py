@@ -13,21 +13,22 @@ The station's estimate never reads the truth; the scores compare against it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from estimation.line import LineSettings, RefindSet, StationEstimate, estimate_station
-from estimation.line_shape import carry_shape
+from estimation.line import LineSettings, RefindSet, StationEstimate
 from pathcorr.correction.pipeline import refused
 from pathcorr.line.model import Line
 from pathcorr.line.refinds import refind_set
+from pathcorr.line.station_run import carried, solve_station, upstream_refusal
 from pathcorr.simulation.apply import applied_errors
 from pathcorr.simulation.controller import measure, train_station
 from pathcorr.simulation.line_truth import draw_line_truth, line_robots, refind_values
+from pathcorr.simulation.line_world import LineWorld
 from pathcorr.simulation.runs import run_truth
 from pathcorr.simulation.sensor_source import SimulatedSensor
-from planner.distribute import distribute, point_estimates
+from planner.distribute import point_estimates
 
 METHODS = ("refind", "carry", "full")
 """The ways a downstream station gets its tables (module docstring)."""
@@ -84,7 +85,7 @@ class LineJob:
     """A trained line: the measurement station trained once, then work objects one by one."""
 
     def __init__(self, line: Line, seed: int | None = None, settings: LineSettings | None = None,
-                 redraw_robots: bool = True) -> None:
+                 redraw_robots: bool = True, world: bool = False) -> None:
         self.line = line
         self.seed = line.simulation.seed if seed is None else seed
         cell = line.cell
@@ -101,6 +102,11 @@ class LineJob:
         """Every work object meets new application robots (kinematic errors drawn again, as
         :func:`pathcorr.simulation.calibration.calibrate` does): the predicted 1-sigma uses the
         robots' accuracy figures, an ensemble statement; False keeps each station's robots."""
+        measuring = self.sensor.truth.robots[cell.sensor.robot]
+        self.world = LineWorld(line, self.seed, measuring) if world else None
+        """``world``: each work object's truth and re-find values from the seed and its id alone
+        (:class:`~pathcorr.simulation.line_world.LineWorld`, what the line server and its
+        simulated robots use), not from the job's random stream; the scores still draw from it."""
 
     def refind(self, station, shape, z: np.ndarray, count: int | None = None) -> tuple[StationEstimate, dict]:
         """The station's estimate and tables from its first ``count`` re-finds (all: None)."""
@@ -109,20 +115,22 @@ class LineJob:
             rs = RefindSet(rs.names[:count], *(getattr(rs, f)[:count] for f in
                                                ("feature", "arclength", "p_wobj", "axes", "n_rows", "noise")))
             z = z[:count]
-        settings = replace(self.settings, stop_on_unobservable=station.on_unobservable == "stop")
-        est = estimate_station(shape, rs, z, station.placement_sigma, settings)
-        tables = distribute(self.plan, est)
-        return est, refused(tables) if est.stopped else tables
+        return solve_station(station, shape, rs, z, self.plan, self.settings)
 
-    def run(self, full: bool = True, counts: dict[str, tuple[int, ...]] | None = None) -> LineRun:
+    def run(self, full: bool = True, counts: dict[str, tuple[int, ...]] | None = None,
+            workobject: str | None = None) -> LineRun:
         """One work object down the line (``full``: also the full re-measurement baseline;
-        ``counts``: per station also the tables from its first k re-finds, method ``"refind k"``)."""
+        ``counts``: per station also the tables from its first k re-finds, method ``"refind k"``;
+        ``workobject``: its id, default ``wo-<count>``)."""
         line, cell, rng = self.line, self.line.cell, self.rng
-        name = f"wo-{self.count}"
+        name = f"wo-{self.count}" if workobject is None else workobject
         self.count += 1
-        if self.count > 1 and self.redraw_robots:  # a new draw of every station's robots
-            self.robots = line_robots(line, rng, self.robots[0][cell.sensor.robot])
-        truth = draw_line_truth(line, rng, self.robots)
+        if self.world is not None:
+            truth = self.world.truth(name)
+        else:
+            if self.count > 1 and self.redraw_robots:  # a new draw of every station's robots
+                self.robots = line_robots(line, rng, self.robots[0][cell.sensor.robot])
+            truth = draw_line_truth(line, rng, self.robots)
         self.sensor.truth = truth.stations[0]
         result = measure(self.station, self.sensor, name)
         first = line.stations[0]
@@ -131,12 +139,11 @@ class LineJob:
         runs = []
         for k, st in enumerate(line.stations[1:], start=1):
             world = truth.stations[k]
-            shape = carry_shape(result.estimate, line.accumulated_deformation(k), line.deformation_length)
-            z = refind_values(line, st, world, rng)
+            shape = carried(line, st, result)
+            z = refind_values(line, st, world, rng) if self.world is None else self.world.refinds(st, name)
             est, tables = self.refind(st, shape, z)
-            upstream = result.consistency is not None and result.consistency.action == "refuse"
-            why = f"the measurement run was refused ({result.consistency.message})" if upstream else ""
-            if upstream:
+            why = upstream_refusal(result)
+            if why:
                 tables = refused(tables)
             needed = run_truth(cell, world).applications
             methods = {"refind": (tables, est), "carry": (result.tables, result.estimate)}

@@ -121,8 +121,16 @@ def measurement_robot(client: Client, cell: Cell, workobject: str, wait: float =
     start, robot = time.monotonic(), cell.sensor.robot
     client.hello(robot)
     client.select(cell.name, "measure")
-    trigger, trained = 0, []
     plan = plan_measurement(cell)  # the controller reports the configuration it moves in
+    trained, trigger = train_points(client, cell, plan)
+    status, _ = measurement_run(client, cell, plan, workobject, trigger, wait)
+    return RobotReport(robot, "measure", workobject, status.run_id, status.run_state.name, tuple(trained), (),
+                       client.attempts, time.monotonic() - start)
+
+
+def train_points(client: Client, cell: Cell, plan) -> tuple[list[TrainedPoint], int]:
+    """Train every correction point (SELECTed ``measure``): the results and the last trigger."""
+    trigger, trained = 0, []
     config = [c.wire if c is not None else "" for c in plan.configurations]
     for no, p in enumerate(cell.measurement.points, 1):
         client.train_begin(no, p.name, config[no - 1])
@@ -134,14 +142,20 @@ def measurement_robot(client: Client, cell: Cell, workobject: str, wait: float =
         r = client.train_end()
         trained.append(TrainedPoint(p.name, r.status.name, ",".join(m.dofs_of_mask(r.trained_dofs)),
                                     ",".join(m.dofs_of_mask(r.ill_posed_dofs)), r.rank, r.rcond, r.samples))
+    return trained, trigger
+
+
+def measurement_run(client: Client, cell: Cell, plan, workobject: str, trigger: int,
+                    wait: float) -> tuple[m.Status, int]:
+    """One fly-by measurement run of ``workobject`` (triggers after ``trigger``), waited for:
+    the final STATUS and the last trigger."""
+    config = [c.wire if c is not None else "" for c in plan.configurations]
     client.run_begin(workobject)
     for no, (p, T_wobj_tcp) in enumerate(zip(cell.measurement.points, plan.reported, strict=True), 1):
         trigger += 1
         client.measure_point(pose_to_kuka(T_wobj_tcp), trigger, no, p.name, config[no - 1])
     client.run_end()
-    status = wait_for_run(client, workobject, wait)
-    return RobotReport(robot, "measure", workobject, status.run_id, status.run_state.name, tuple(trained), (),
-                       client.attempts, time.monotonic() - start)
+    return wait_for_run(client, workobject, wait), trigger
 
 
 def score_program(cell: Cell, program: ApplicationProgram, reply: m.Corrections,
