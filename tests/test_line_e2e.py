@@ -12,7 +12,8 @@ Truth: the in-process line job (:class:`pathcorr.simulation.line_job.LineJob` wi
 seed and the per-work-object world, exact float64 poses, offsets and re-find values): every
 row the robots received equals its tables to float32 wire precision, every station's pose and
 re-find statuses equal its estimates; and the corrected paths are closer to each station's
-truth than the uncorrected ones.
+truth than the uncorrected ones. The server archived both work objects' records across the
+stations by default, and recomputing the station visits from that archive reproduces them.
 """
 
 from __future__ import annotations
@@ -29,8 +30,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pathcorr.archive import list_runs, open_archive
+from pathcorr.archive.line_records import read_visits
 from pathcorr.geometry import correction_to_mm_deg
 from pathcorr.line.loader import load_line
+from pathcorr.recompute.line import recompute_visits
 from pathcorr.simulation.line_job import LineJob
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,7 +48,7 @@ def cli(*args: str) -> list[str]:
 
 
 def start_server(log: Path) -> tuple[subprocess.Popen, int]:
-    proc = subprocess.Popen(cli("serve", "--line", "--port", "0", "--seed", str(SEED), "--no-archive"),
+    proc = subprocess.Popen(cli("serve", "--line", "--port", "0", "--seed", str(SEED)),
                             cwd=log.parent, text=True, stdout=subprocess.PIPE, stderr=log.open("w"))
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
@@ -138,3 +142,19 @@ def test_line_server_and_robot_processes(tmp_path, reference):
     table = reference[WORKOBJECTS[0]].measurement_tables["weld"]
     np.testing.assert_allclose([r["correction_mm_deg"] for r in program["rows"]], _wire_values(table),
                                atol=2e-4)
+    # the archive: the two measurement runs and every station visit, recomputable
+    path = tmp_path / "pathcorr-archive" / f"{line.cell.name}.zarr"
+    archive = open_archive(path)
+    runs = {r.workobject_id: r.run_id for r in list_runs(archive)}
+    assert set(runs) == set(WORKOBJECTS)
+    visits = read_visits(archive)
+    assert sorted((v.workobject_id, v.station) for v in visits) == sorted(
+        (wo, s.name) for wo in WORKOBJECTS for s in line.downstream)
+    for v in visits:
+        assert v.run_id == runs[v.workobject_id]
+        station = next(s for s in reference[v.workobject_id].stations if s.station == v.station)
+        tables = station.tables["refind"]
+        for name, table in v.tables.items():
+            np.testing.assert_allclose(table.corrections, tables[name].corrections, atol=2e-7)
+    for c in recompute_visits(archive, str(path)):
+        assert c.error == "" and c.status_changes == 0 and c.max_mm < 1e-6, c

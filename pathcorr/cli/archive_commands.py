@@ -138,4 +138,19 @@ def recompute(args: argparse.Namespace) -> int:
                            run_ids=args.runs, progress=progress, wait=args.wait,
                            say=lambda message: print(f"pathcorr: {message}", file=sys.stderr, flush=True))
     print(recompute_text(report))
-    return RUNS_FAILED if report.failed else 0
+    visits_failed = _recompute_visits(args, settings)
+    return RUNS_FAILED if report.failed or visits_failed else 0
+
+
+def _recompute_visits(args: argparse.Namespace, settings) -> bool:
+    """A line archive's station visits recomputed and compared (printed); whether any failed."""
+    from pathcorr.archive import open_archive
+    from pathcorr.archive.line_records import visit_ids
+    from pathcorr.recompute.line import recompute_visits, visits_text
+
+    archive = open_archive(args.archive)
+    if not visit_ids(archive):
+        return False
+    changes = recompute_visits(archive, args.archive, settings, args.training)
+    print("\n" + visits_text(changes))
+    return any(c.error for c in changes)

@@ -241,12 +241,28 @@ def serve_line(args: argparse.Namespace) -> int:
     line = load_line(None if args.line == "default" else args.line)
     iface = line.cell.interface
     device = args.serial or (iface.serial_device if iface.transport == "serial" else "")
-    if not args.no_archive:
-        print("pathcorr serve --line: not archived: a line's work objects have no archive record yet "
-              "(docs/lines.md); --no-archive silences this", flush=True)
-    station = Station(line.cell, LineSensor(line, args.seed))
+    recorder, archive = None, _archive_path(args, line.cell)
+    if archive is not None:
+        from datetime import timedelta
+        from pathlib import Path
+
+        from pathcorr.archive import open_archive
+        from pathcorr.archive.line_recorder import LineArchive
+        from pathcorr.archive.recorder import StationArchive
+        from pathcorr.line.loader import default_line_path
+
+        days = iface.prune_profiles_after_days
+        cell_archive = StationArchive(open_archive(archive, mode="a"), line.cell,
+                                      Path(line.cell.source).read_text(encoding="utf-8"),
+                                      prune_after=timedelta(days=days) if days > 0 else None)
+        source = default_line_path() if args.line == "default" else Path(args.line)
+        recorder = LineArchive(cell_archive, line, source.read_text(encoding="utf-8"))
+        print(f"pathcorr serve: archiving trainings, runs and station visits in {archive}", flush=True)
+    station = Station(line.cell, LineSensor(line, args.seed), on_run=recorder and recorder.record,
+                      first_run_id=recorder.next_run_id if recorder else 1,
+                      archived_run=recorder and recorder.station.find_run)
     port = iface.port if args.port is None else args.port
-    return run_line_server(line, station, args.host or iface.host, port, device,
+    return run_line_server(line, station, args.host or iface.host, port, device, recorder=recorder,
                            announce=lambda text: print(f"pathcorr serve: listening on {text}", flush=True))
 
 

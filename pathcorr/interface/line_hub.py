@@ -112,8 +112,12 @@ class LineHub:
     """What every session of one line server shares (module docstring)."""
 
     def __init__(self, line: Line, station: Station, max_payload: int = 1024,
-                 background: Background = run_inline, settings: LineSettings | None = None) -> None:
+                 background: Background = run_inline, settings: LineSettings | None = None,
+                 recorder=None) -> None:
+        """``recorder``: archives every station visit before its corrections are served
+        (:class:`pathcorr.archive.line_recorder.LineArchive`; None: nothing archived)."""
         self.line = line
+        self.recorder = recorder
         self.cell = line.cell
         self.measurement = MeasurementHub(station, max_payload, background, self._measured)
         self.max_payload = self.measurement.max_payload
@@ -256,10 +260,17 @@ class LineHub:
         key, z, rs = (st.name, step.workobject), step.z.copy(), self.refind_sets[st.name]
         self.computing.add(key)
         self.latest[st.name] = step.workobject
-        plan = self.measurement.station.planning
-        self.background(lambda: solve_station(st, carried(self.line, st, measured.result), rs, z, plan(),
-                                              self.settings),
-                        lambda result: self._station_done(st, step.workobject, measured.run_id, result))
+        plan, wo = self.measurement.station.planning, step.workobject
+
+        def work() -> tuple[StationEstimate, dict]:
+            shape = carried(self.line, st, measured.result)
+            est, tables = solve_station(st, shape, rs, z, plan(), self.settings)
+            tables = {p: tables[p] for p in st.programs}  # the station's programs only
+            if self.recorder is not None:  # archived before it is served
+                self.recorder.record_visit(st, wo, measured.run_id, z, est, tables)
+            return est, tables
+
+        self.background(work, lambda result: self._station_done(st, wo, measured.run_id, result))
 
     def _station_done(self, st: LineStation, workobject: str, run_id: int, result: object) -> None:
         self.computing.discard((st.name, workobject))

@@ -22,10 +22,10 @@ from pathcorr.line.model import Line
 class LineServer(InterfaceServer):
     """The server of a line: ``station`` is the measurement station (its cell is the line's)."""
 
-    def __init__(self, line: Line, station: Station) -> None:
+    def __init__(self, line: Line, station: Station, recorder=None) -> None:
         super().__init__(station, line.cell.interface)
         limit = payload_limit(line.cell.interface)
-        self.line_hub = LineHub(line, station, limit, background=self._background)
+        self.line_hub = LineHub(line, station, limit, background=self._background, recorder=recorder)
         self.hub = self.line_hub.measurement
 
     def new_session(self, peer: str) -> LineSession:
@@ -33,7 +33,8 @@ class LineServer(InterfaceServer):
 
 
 def run_line_server(line: Line, station: Station, host: str, port: int, serial_device: str = "",
-                    announce: Callable[[str], None] = print) -> int:
-    """Serve the line until SIGINT or SIGTERM (as :func:`pathcorr.interface.server.run_server`)."""
+                    announce: Callable[[str], None] = print, recorder=None) -> int:
+    """Serve the line until SIGINT or SIGTERM (as :func:`pathcorr.interface.server.run_server`);
+    ``recorder`` archives the station visits (:class:`pathcorr.archive.line_recorder.LineArchive`)."""
     return run_server(station, line.cell.interface, host, port, serial_device, announce,
-                      make_server=lambda: LineServer(line, station))
+                      make_server=lambda: LineServer(line, station, recorder))

@@ -126,12 +126,16 @@ def _cell(head: Table, base_dir: Path) -> Cell:
     return load_cell(path)
 
 
-def parse_line(data: dict, file: str, base_dir: Path | None = None) -> Line:
-    """Validate parsed TOML ``data`` (from ``file``) into a :class:`Line`."""
+def parse_line(data: dict, file: str, base_dir: Path | None = None, cell: Cell | None = None) -> Line:
+    """Validate parsed TOML ``data`` (from ``file``) into a :class:`Line`; ``cell``: the line's
+    cell as already loaded (an archived one), instead of the file ``[line] cell`` names."""
     base_dir = Path(".") if base_dir is None else base_dir
     top = Table(data, file, "")
     head = top.table("line")
-    cell = _cell(head, base_dir)
+    if cell is None:
+        cell = _cell(head, base_dir)
+    else:
+        head.text("cell", default="default")
     tables = top.tables("stations")
     if len(tables) < 2:
         raise top.error("stations", "at least two [[stations]]: the measurement station, then others",
