@@ -8,6 +8,8 @@ them), and the protocol's documented rules (docs/protocol.md, "Lines").
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from test_interface_session import SessionLink
@@ -136,3 +138,19 @@ def test_an_open_refind_step_outlives_its_session_and_refuses_what_is_missing(se
     np.testing.assert_allclose(reply.sigma_mm_deg, correction_to_mm_deg(np.sqrt(np.diagonal(est.T_cov))),
                                rtol=1e-3)
     assert second.status().state == m.SessionState.READY
+
+
+@pytest.mark.slow
+def test_a_refused_measurement_is_not_carried(served):
+    """A measurement run the consistency check refused (``on_mismatch = "refuse"``) is
+    NOT_MEASURED down the line, with the check's reason; the line never carries its shape."""
+    line, hub, _ = served
+    result = hub.measured[WO].result
+    mismatch = replace(result.consistency, action="refuse", message="model mismatch: residual scale 3.7x")
+    hub._measured(99, "WB-R", replace(result, run_id=99, workobject="WB-R", consistency=mismatch))
+    robot = client(hub, "weld1")
+    with pytest.raises(RequestFailed) as info:
+        robot.refind_begin("respot", "WB-R")
+    assert info.value.code == ErrorCode.NOT_MEASURED and "refused (model mismatch" in str(info.value)
+    reply = robot.station(line.stations[0].name, "WB-R")
+    assert reply.state == m.RunState.FAILED and "refused" in reply.reason

@@ -112,7 +112,7 @@ def run_line(args: argparse.Namespace) -> int:
     line = load_line(None if args.line == "default" else args.line)
     job = LineJob(line, seed=args.seed)
     print(line_text(job, job.run()))
-    print("\nnot archived: a line's work objects have no archive record yet (docs/lines.md)")
+    print("\nnot archived: run --line archives nothing (serve --line archives a line; docs/lines.md)")
     return 0
 
 
