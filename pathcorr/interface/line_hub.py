@@ -20,6 +20,7 @@ here, as in :mod:`pathcorr.interface.hub`.
 from __future__ import annotations
 
 import logging
+import time
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -262,13 +263,14 @@ class LineHub:
         self.latest[st.name] = step.workobject
         plan, wo = self.measurement.station.planning, step.workobject
 
-        def work() -> tuple[StationEstimate, dict]:
+        def work() -> tuple[StationEstimate, dict, float]:
+            start = time.perf_counter()
             shape = carried(self.line, st, measured.result)
             est, tables = solve_station(st, shape, rs, z, plan(), self.settings)
             tables = {p: tables[p] for p in st.programs}  # the station's programs only
             if self.recorder is not None:  # archived before it is served
                 self.recorder.record_visit(st, wo, measured.run_id, z, est, tables)
-            return est, tables
+            return est, tables, time.perf_counter() - start
 
         self.background(work, lambda result: self._station_done(st, wo, measured.run_id, result))
 
@@ -279,12 +281,12 @@ class LineHub:
             done = StationResult(st.name, workobject, run_id, m.RunState.FAILED, None, {},
                                  f"{type(result).__name__}: {result}")
         else:
-            est, tables = result
+            est, tables, seconds = result
             done = StationResult(st.name, workobject, run_id, m.RunState.READY, est, tables,
                                  est.reason if est.stopped else "")
             flagged = [f"{r.name} {s}" for r, s in zip(st.refinds, est.status, strict=True) if s != "ok"]
-            log.info("%s: %r re-found (%s); corrections ready", st.name, workobject,
-                     ", ".join(flagged) or "every re-find ok")
+            log.info("%s: %r re-found (%s); corrections ready in %.3f s", st.name, workobject,
+                     ", ".join(flagged) or "every re-find ok", seconds)
         results = self.results[st.name]
         results[workobject] = done
         results.move_to_end(workobject)
