@@ -33,6 +33,10 @@ import pytest
 from pathcorr.archive import list_runs, open_archive
 from pathcorr.archive.line_records import read_visits
 from pathcorr.geometry import correction_to_mm_deg
+from pathcorr.interface import line_messages as lm
+from pathcorr.interface import messages as m
+from pathcorr.interface.client import Client, RequestFailed, TcpLink
+from pathcorr.interface.errors import ErrorCode
 from pathcorr.line.loader import load_line
 from pathcorr.recompute.line import recompute_visits
 from pathcorr.simulation.line_job import LineJob
@@ -79,6 +83,15 @@ def test_line_server_and_robot_processes(tmp_path, reference):
     server, port = start_server(tmp_path / "server.log")
     ids = ",".join(WORKOBJECTS)
     try:
+        with Client(TcpLink("127.0.0.1", port), reply_timeout=2.0, retransmissions=0) as bad:
+            bad.link.write(b"\x00garbage\xa5\x5a\x01")  # bytes outside any frame, then a broken header
+            bad.hello("nobody")
+            with pytest.raises(RequestFailed) as info:
+                bad.refind_begin("respot", WORKOBJECTS[0])  # not measured yet
+            assert info.value.code == ErrorCode.NOT_MEASURED
+            assert bad.station("respot", WORKOBJECTS[0]).state == m.RunState.NONE
+            with pytest.raises(RequestFailed):
+                bad.request(lm.Refind(1, "T1", lm.RefindStatus.FOUND, (0.0, 0.0, 0.0)))  # out of order
         robots = {(st, r): subprocess.Popen(
             cli("robot-sim", "--line", "--station", st, "--robot", r, "--port", str(port), "--seed",
                 str(SEED), "--workobject", ids, "--wait", "300", "--json", str(tmp_path / f"{st}-{r}.json")),
