@@ -58,6 +58,7 @@ def row(label: str, c: CellCalibration) -> list[str]:
         f"{worst[0]} {worst[1]:.2f}",
         progs,
         f"{100 * c.beyond:.2f}",
+        f"{c.training_scale:.2f}" + (" FLAG" if c.training_flagged else ""),
         str(len(c.failures)),
         "yes" if within(c) else "NO",
     ]
@@ -74,6 +75,7 @@ HEADER = [
     "worst kind",
     "programs obs/pred / applied rows (-not applied)",
     ">3sig [%]",
+    "training",
     "failures",
     "within",
 ]

@@ -30,12 +30,11 @@ from pathcorr.cell.loader import load_cell
 from pathcorr.cli import main as cli_main
 from pathcorr.simulation.calibration import CellCalibration, calibrate
 from pathcorr.simulation.random_cell import random_cell
-from planner.outcome import STOP_EXIT
 from studies.anycell import CELLS_DIR, SHIPPED
 
 pytestmark = pytest.mark.slow
 RUNS, GENERATED, GEN_RUNS, SEED = 12, 20, 4, 20261217
-CRITERIA = ("joint", "kinds", "programs", "beyond")
+CRITERIA = ("joint", "kinds", "programs", "beyond", "training")
 XFAIL: dict[tuple[str, str], str] = {
     ("frame-rail-kr210", "joint"): "measured 2026-12-17: joint obs/pred 1.48 (1.342 mm observed, 0.908 mm "
                                    "predicted); two of twelve work objects lose ~100 points out of the view "
@@ -71,6 +70,8 @@ def misses(c: CellCalibration, criterion: str) -> list[str]:
     if criterion == "programs":
         return [f"{c.cell}: {p.program} applied obs/pred {p.ratio:.2f} ({p.rows} rows)"
                 for p in c.programs if p.rows and not 0.8 <= p.ratio <= 1.25]
+    if criterion == "training":  # the modelled world: a flagged training would be a false alarm
+        return [f"{c.cell}: training flagged (scale {c.training_scale:.2f})"] if c.training_flagged else []
     return [] if not c.beyond > 0.01 else [f"{c.cell}: {100 * c.beyond:.2f} % of applied rows beyond 3 sigma"]
 
 
@@ -101,7 +102,7 @@ def test_generated_cells_predict_their_errors(cell, criterion):
 def test_pathcorr_run_exits_0_and_names_failed_points(cell, seed, capsys):
     code = cli_main(["run", "--cell", str(CELLS_DIR / f"{cell}.toml"), "--no-archive", "--seed", str(seed)])
     out = capsys.readouterr()
-    # 0, or 4 exactly when a robot whose rule is on_reject = "stop" got rejected or
-    # out-of-tolerance rows, and then the report says which (docs/run-json.md)
-    assert code == 0 or (code == STOP_EXIT and "pathcorr: stop: " in out.err and "STOP:" in out.out), out.err
+    # 0: the shipped cells' limits admit their tolerances (planner.limit_span); a stop (exit 4)
+    # on an ordinary body would be a limit tighter than the placement, as the default cell had
+    assert code == 0, (code, out.err)
     assert "joint estimate (GTSAM)" in out.out

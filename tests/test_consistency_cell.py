@@ -91,7 +91,8 @@ def test_on_mismatch_flag_inflate_refuse(cell):
         assert sum(r.status in APPLIED for r in t.rows) <= sum(r.status in APPLIED for r in before)
     archived = outcome_result(refuse.estimate, refuse.tables, consistency=refuse.consistency)
     attrs = archived.attrs["consistency"]
-    assert attrs["flagged"] is True and attrs["action"] == "refuse" and attrs["message"].startswith("training mismatch")
+    assert attrs["flagged"] is True and attrs["action"] == "refuse"
+    assert attrs["message"].startswith("training mismatch")
     assert set(attrs["per_kind"]) == {"step", "lap", "fillet"}
     assert refuse.consistency.action == "refuse"
     rows = [r for t in refuse.tables.values() for r in t.rows]

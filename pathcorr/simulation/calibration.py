@@ -64,7 +64,10 @@ class CellCalibration:
 
     ``per_kind`` maps feature kinds to their observed / predicted ratio; ``failures`` holds
     one line per failed point or run (``run r: point P: reason``); ``beyond`` pools the
-    applied rows of every program; ``runs`` counts the runs that completed.
+    applied rows of every program; ``runs`` counts the runs that completed;
+    ``training_scale`` and ``training_flagged`` are the training's own consistency check
+    (:mod:`pathcorr.correction.training_check`; the world is the modelled one, so a flag is a
+    false alarm).
     """
 
     cell: str
@@ -77,6 +80,8 @@ class CellCalibration:
     programs: tuple[ProgramCalibration, ...]
     beyond: float
     failures: tuple[str, ...]
+    training_scale: float = float("nan")
+    training_flagged: bool = False
 
 
 def _ratio(sq_error: np.ndarray, variance: np.ndarray) -> tuple[float, float, float]:
@@ -115,6 +120,7 @@ def calibrate(cell: Cell, runs: int, seed: int = 0, located: bool = False) -> Ce
     except Exception as exc:  # noqa: BLE001 - the harness reports every failure, by kind
         return CellCalibration(cell.name, 0, n, *(float("nan"),) * 3, {}, (), float("nan"),
                                (f"training: {type(exc).__name__}: {exc}",))
+    training = station.training_check()
     for i, t in enumerate(station.trainings):
         if t is None or t.is_ill_posed:
             why = "not trained" if t is None else "ill-posed " + ",".join(t.unobservable)
@@ -166,4 +172,4 @@ def calibrate(cell: Cell, runs: int, seed: int = 0, located: bool = False) -> Ce
     d2 = np.concatenate(all_d2) if all_d2 else np.zeros(0)
     return CellCalibration(cell.name, done, n, obs, pred, ratio, per_kind, tuple(programs),
                            float(np.mean(d2 > CHI2_3_THREE_SIGMA)) if len(d2) else float("nan"),
-                           tuple(failures))
+                           tuple(failures), training.scale, training.flagged)
