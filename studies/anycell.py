@@ -27,6 +27,8 @@ from pathcorr.texttables import table
 SHIPPED = ("default", "upright-panel-irb2400", "frame-rail-kr210", "floor-pan-m20ia")
 """The cells under cells/ the harness runs (file stems)."""
 CELLS_DIR = default_cell_path().parent
+ROBOT_DRAWS = 8
+"""Application robots of their class applying each run's tables (``calibrate``'s ``robot_draws``)."""
 """The shipped cells: installed beside the embedded default (package data), or the checkout's."""
 
 
@@ -45,7 +47,9 @@ def row(label: str, c: CellCalibration) -> list[str]:
         default=("-", float("nan")),
     )
     progs = " ".join(
-        f"{p.program} {p.ratio:.2f}/{p.rows}" + (f"(-{p.skipped})" if p.skipped else "") for p in c.programs
+        f"{p.program} {p.ratio:.2f}/{p.rows}" + (f"(-{p.skipped})" if p.skipped else "")
+        + (f" [flagged {p.flagged_ratio:.2f}/{p.flagged_rows}]" if p.flagged_rows else "")
+        for p in c.programs
     )
     return [
         label,
@@ -73,7 +77,7 @@ HEADER = [
     "pred [mm]",
     "obs/pred",
     "worst kind",
-    "programs obs/pred / applied rows (-not applied)",
+    "programs obs/pred / applied rows (-not applied) [flagged rows applied as if ok]",
     ">3sig [%]",
     "training",
     "failures",
@@ -124,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--generated-runs", type=int, default=6, help="work objects per random cell")
     parser.add_argument("--seed", type=int, default=20261217)
     parser.add_argument("--cells", nargs="*", default=list(SHIPPED), help="shipped cells (file stems)")
+    parser.add_argument("--robot-draws", type=int, default=ROBOT_DRAWS,
+                        help="application robots of their class applying each run's tables")
     parser.add_argument("--located", action="store_true",
                         help="measure each work object by the pre-locating design (two runs)")
     parser.add_argument(
@@ -140,13 +146,13 @@ def main(argv: list[str] | None = None) -> int:
     rows, failures = [], []
     results = [
         (name, calibrate(load_cell(CELLS_DIR / f"{name}.toml"), args.runs, seed=args.seed,
-                         located=args.located))
+                         located=args.located, robot_draws=args.robot_draws))
         for name in args.cells
     ]
     for k in range(args.generated):
         cell = random_cell(np.random.default_rng([args.seed, k]))
         results.append((f"random {k}", calibrate(cell, args.generated_runs, seed=args.seed + k,
-                                                   located=args.located)))
+                                                   located=args.located, robot_draws=args.robot_draws)))
     for label, c in results:
         rows.append(row(label, c))
         failures.extend(f"{label} ({c.cell}): {f}" for f in c.failures)

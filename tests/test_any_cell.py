@@ -30,19 +30,20 @@ from pathcorr.cell.loader import load_cell
 from pathcorr.cli import main as cli_main
 from pathcorr.simulation.calibration import CellCalibration, calibrate
 from pathcorr.simulation.random_cell import random_cell
-from studies.anycell import CELLS_DIR, SHIPPED
+from studies.anycell import CELLS_DIR, ROBOT_DRAWS, SHIPPED
 
 pytestmark = pytest.mark.slow
 RUNS, GENERATED, GEN_RUNS, SEED = 12, 20, 4, 20261217
-CRITERIA = ("joint", "kinds", "programs", "beyond", "training")
+CRITERIA = ("joint", "kinds", "programs", "flagged", "beyond", "training")
 XFAIL: dict[tuple[str, str], str] = {
-    ("frame-rail-kr210", "joint"): "measured 2026-12-17: joint obs/pred 1.48 (1.342 mm observed, 0.908 mm "
+    ("frame-rail-kr210", "joint"): "measured 2026-12-18: joint obs/pred 1.49 (1.354 mm observed, 0.908 mm "
                                    "predicted); two of twelve work objects lose ~100 points out of the view "
                                    "(cell check warns; the pre-locating design gives 1.19, docs/cells.md)",
-    ("frame-rail-kr210", "kinds"): "measured: vgroove 2.24 (the lost stretches' fill; V-groove extraction)",
-    ("generated", "joint"): "measured: 5 of 20 cells outside [0.85, 1.15] (random 1 1.38, 4 1.20, 6 1.21, "
-                            "10 1.28, 18 1.17)",
-    ("generated", "kinds"): "measured: random 1 vgroove 1.40, random 10 lap 1.53",
+    ("frame-rail-kr210", "kinds"): "measured: step 1.64 (the lost stretches' fill)",
+    ("generated", "joint"): "measured 2026-12-18: 5 of 20 cells outside [0.85, 1.15] (random 1 1.38, 4 1.17, "
+                            "6 1.21, 10 1.18 (was 1.28 before the seam crossing), 18 1.16)",
+    ("generated", "kinds"): "measured: random 1 vgroove 1.40 (the fill of one lost end point), random 13 "
+                            "vgroove 0.80",
     ("generated", "programs"): "measured: random 8 weld1 1.34, random 9 seal2 1.44",
 }
 """(cell, criterion) -> the measured figure of a bound today's code misses (strict xfail)."""
@@ -50,12 +51,13 @@ XFAIL: dict[tuple[str, str], str] = {
 
 @functools.cache
 def shipped(name: str) -> CellCalibration:
-    return calibrate(load_cell(CELLS_DIR / f"{name}.toml"), RUNS, seed=SEED)
+    return calibrate(load_cell(CELLS_DIR / f"{name}.toml"), RUNS, seed=SEED, robot_draws=ROBOT_DRAWS)
 
 
 @functools.cache
 def generated() -> tuple[CellCalibration, ...]:
-    return tuple(calibrate(random_cell(np.random.default_rng([SEED, k])), GEN_RUNS, seed=SEED + k)
+    return tuple(calibrate(random_cell(np.random.default_rng([SEED, k])), GEN_RUNS, seed=SEED + k,
+                           robot_draws=ROBOT_DRAWS)
                  for k in range(GENERATED))
 
 
@@ -70,6 +72,9 @@ def misses(c: CellCalibration, criterion: str) -> list[str]:
     if criterion == "programs":
         return [f"{c.cell}: {p.program} applied obs/pred {p.ratio:.2f} ({p.rows} rows)"
                 for p in c.programs if p.rows and not 0.8 <= p.ratio <= 1.25]
+    if criterion == "flagged":  # rows withheld for their sigma, applied as if ok: that sigma is a claim too
+        return [f"{c.cell}: {p.program} flagged rows obs/pred {p.flagged_ratio:.2f} ({p.flagged_rows} rows)"
+                for p in c.programs if p.flagged_rows and not 0.8 <= p.flagged_ratio <= 1.25]
     if criterion == "training":  # the modelled world: a flagged training would be a false alarm
         return [f"{c.cell}: training flagged (scale {c.training_scale:.2f})"] if c.training_flagged else []
     return [] if not c.beyond > 0.01 else [f"{c.cell}: {100 * c.beyond:.2f} % of applied rows beyond 3 sigma"]

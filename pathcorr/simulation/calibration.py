@@ -13,6 +13,11 @@ from the cell's tolerances, as :func:`pathcorr.simulation.montecarlo.monte_carlo
   the robot's accuracy prior, :mod:`planner.distribute`), and the fraction of applied rows
   beyond "3 sigma": squared Mahalanobis distance above the chi-square(3) quantile of the
   1-D 3-sigma probability, 14.16 (a calibrated Gaussian gives 0.27 %);
+* per application program also the rows the robot was *not* given because their 1-sigma
+  exceeds its process tolerance (``flagged``): their sigma is a claim too, so they are applied
+  as if ok (the estimate at the path point, the same robot simulation) and scored apart
+  (``flagged_ratio``); without this a program whose every row is flagged would never test its
+  prediction;
 * per-point failures (feature not found, training flags) and whole-run failures (the
   exception), each named: a failing run costs that run only.
 
@@ -23,7 +28,7 @@ comparison is over an ensemble of robots, not one robot's fixed error field.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -46,7 +51,8 @@ class ProgramCalibration:
 
     ``ratio``: RMS observed / RMS predicted (m / m) over the applied rows of all runs;
     ``beyond``: fraction of applied rows beyond 3 sigma; ``rows``: applied rows;
-    ``skipped``: rows not applied (rejected, flagged, held), all runs.
+    ``skipped``: rows not applied (rejected, flagged, held), all runs; ``flagged_ratio`` the
+    same ratio over the ``flagged_rows`` flagged rows applied as if ok (NaN: none).
     """
 
     program: str
@@ -56,6 +62,8 @@ class ProgramCalibration:
     beyond: float
     rows: int
     skipped: int
+    flagged_ratio: float = float("nan")
+    flagged_rows: int = 0
 
 
 @dataclass(frozen=True)
@@ -105,12 +113,30 @@ def _program_rows(plan, estimate, err: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return np.stack([np.sum(err**2, axis=1), np.trace(C, axis1=1, axis2=2), d2], axis=1), applied
 
 
-def calibrate(cell: Cell, runs: int, seed: int = 0, located: bool = False) -> CellCalibration:
+def _flagged_as_ok(plan, estimate, tables: dict) -> dict:
+    """``tables`` with every flagged row replaced by the estimate at its path point, status ok
+    (what the robot would have got had its tolerance been wide enough)."""
+    out = {}
+    for p in plan.programs:
+        table = tables[p.program.name]
+        mean, _ = point_estimates(p, estimate)
+        out[p.program.name] = replace(table, rows=tuple(
+            replace(row, status="ok", correction=mean[i]) if row.status == "flagged" else row
+            for i, row in enumerate(table.rows)))
+    return out
+
+
+def calibrate(cell: Cell, runs: int, seed: int = 0, located: bool = False,
+              robot_draws: int = 1) -> CellCalibration:
     """Train ``cell`` once, run ``runs`` work objects, and score the predicted sigmas.
 
     ``located``: each work object is measured by the pre-locating design
     (:func:`pathcorr.simulation.controller.measure_located`: a first run finds the pose, the
-    scored run measures at the located poses)."""
+    scored run measures at the located poses). ``robot_draws``: each run's tables are applied
+    by that many application robots of their class (the run's own and independent draws; the
+    measuring robot stays): one robot's error field is correlated along its whole path, so
+    with few runs the programs' ratios are dominated by a few robots (random cell 9, seal2:
+    1.44 over 4 runs, 1.16 over 16)."""
     failures: list[str] = []
     n = len(cell.measurement.points)
     try:
@@ -129,6 +155,7 @@ def calibrate(cell: Cell, runs: int, seed: int = 0, located: bool = False) -> Ce
     meas_robot = cell.sensor.robot
     sq, var, kinds = [], [], []
     rows: dict[str, list[np.ndarray]] = {p.name: [] for p in cell.applications}
+    flagged: dict[str, list[np.ndarray]] = {p.name: [] for p in cell.applications}
     skipped = dict.fromkeys(rows, 0)
     done = 0
     point_kind = [cell.workobject.feature(p.feature).section.kind for p in cell.measurement.points]
@@ -148,11 +175,25 @@ def calibrate(cell: Cell, runs: int, seed: int = 0, located: bool = False) -> Ce
             for i in np.flatnonzero(~features.ok):
                 name = cell.measurement.points[i].name
                 failures.append(f"run {r}: point {name}: no feature ({features.reason[i]})")
-            errors = applied_errors(cell, sensor.truth, truth.applications, result.tables, rng)
-            for p in plan.programs:
-                stats, applied = _program_rows(p, result.estimate, errors[p.program.name])
-                rows[p.program.name].append(stats[applied])
-                skipped[p.program.name] += int(np.sum(~applied))
+            as_ok = _flagged_as_ok(plan, result.estimate, result.tables)
+            for d in range(robot_draws):
+                world, draw_rng = sensor.truth, rng
+                if d:  # other robots of the class apply the same tables in the same world
+                    draw_rng = np.random.default_rng([seed, 31, r, d])
+                    robots = draw_robots(cell, draw_rng)
+                    robots[meas_robot] = sensor.truth.robots[meas_robot]
+                    world = replace(sensor.truth, robots=robots)
+                errors = applied_errors(cell, world, truth.applications, result.tables, draw_rng)
+                as_if = applied_errors(cell, world, truth.applications, as_ok,
+                                       np.random.default_rng([seed, 29, r, d]))
+                for p in plan.programs:
+                    name = p.program.name
+                    stats, applied = _program_rows(p, result.estimate, errors[name])
+                    rows[name].append(stats[applied])
+                    skipped[name] += int(np.sum(~applied))
+                    was = np.array([row.status == "flagged" for row in result.tables[name].rows], dtype=bool)
+                    stats, applied = _program_rows(p, result.estimate, as_if[name])
+                    flagged[name].append(stats[applied & was])
             done += 1
         except Exception as exc:  # noqa: BLE001 - one run's failure costs that run only
             failures.append(f"run {r}: {type(exc).__name__}: {exc}")
@@ -168,7 +209,9 @@ def calibrate(cell: Cell, runs: int, seed: int = 0, located: bool = False) -> Ce
         po, pp, pr = _ratio(s[:, 0], s[:, 1])
         beyond = float(np.mean(s[:, 2] > CHI2_3_THREE_SIGMA)) if len(s) else float("nan")
         all_d2.append(s[:, 2])
-        programs.append(ProgramCalibration(name, po, pp, pr, beyond, len(s), skipped[name]))
+        f = np.concatenate(flagged[name]) if flagged[name] else np.zeros((0, 3))
+        programs.append(ProgramCalibration(name, po, pp, pr, beyond, len(s), skipped[name],
+                                           _ratio(f[:, 0], f[:, 1])[2], len(f)))
     d2 = np.concatenate(all_d2) if all_d2 else np.zeros(0)
     return CellCalibration(cell.name, done, n, obs, pred, ratio, per_kind, tuple(programs),
                            float(np.mean(d2 > CHI2_3_THREE_SIGMA)) if len(d2) else float("nan"),
