@@ -23,8 +23,10 @@ per size: :mod:`planner.segment_qp`.
 
 Nothing fails silently: a segment's answer is accepted only if solved and within
 :data:`planner.segment_rescue.FEASIBILITY` limit units of every bound, else it is retried
-(:meth:`planner.segment_qp.SegmentSolvers.answer`), and the points of a segment no attempt
-answers are ``failed``. Limits and path distances that cannot be solved for, and arrays of
+(:meth:`planner.segment_qp.SegmentSolvers.answer`; rate bounds of (almost) zero, from
+zero-length path steps or a tiny rate limit, are solved as equalities there:
+:mod:`planner.segment_merge`), and the points of a segment no attempt answers are
+``failed``. Limits and path distances that cannot be solved for, and arrays of
 the wrong shape, raise :class:`PlanningError`; a point with a non-finite correction or
 covariance, or a covariance that is not symmetric positive semi-definite, is ``invalid``:
 failed and left out of the rate coupling, the other points solved without it
@@ -124,6 +126,9 @@ class LimitsResult:
             (non-finite, or a covariance that is not symmetric positive semi-definite):
             failed too, and left out of the rate coupling.
         notes: one line per invalid point and per segment problem no solve answered.
+        tied: segment problems that only a coarse merged problem answered (rate and anchor
+            bounds up to :data:`planner.segment_merge.COARSE` limit units solved as zero:
+            feasible, optimal for that tightened problem; :class:`Answer` ``tied``).
     """
 
     correction: np.ndarray
@@ -134,6 +139,7 @@ class LimitsResult:
     retried: int = 0
     invalid: np.ndarray | None = None
     notes: tuple[str, ...] = ()
+    tied: int = 0
 
 
 class LimitsProblem:
@@ -221,7 +227,8 @@ class LimitsProblem:
                 notes.append(f"points {', '.join(f'{a}..{b - 1}' for a, b in group)}: no solve answered "
                              f"within {FEASIBILITY:g} limit units ({'; '.join(answer.attempts)})")
         return LimitsResult(x, tuple(sorted(final)), failed, solves, time.perf_counter() - start,
-                            sum(answer.retried for _, answer in log), invalid, tuple(notes))
+                            sum(answer.retried for _, answer in log), invalid, tuple(notes),
+                            sum(answer.tied > 0 for _, answer in log))
 
     def _active_anchors(self, seg: Segment, u: np.ndarray, c: np.ndarray,
                         linked: np.ndarray) -> tuple[bool, bool]:

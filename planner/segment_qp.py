@@ -20,8 +20,9 @@ margin would move the optimum along weak directions of the metric by far more th
 gains. Instead an answer is accepted only if solved and within
 :data:`planner.segment_rescue.FEASIBILITY` (1e-9 limit units) of every bound: beyond it by
 little, it is moved inside (``polish``, by < 1e-7); otherwise the segment is retried
-(:meth:`SegmentSolvers.answer`: the rescaled problem, the chain form, the other backend),
-and a segment no attempt answers is failed (its points are rejected), never passed on.
+(:meth:`SegmentSolvers.answer`: with bounds below 1e-8 limit units tied, the rescaled
+problem, the chain form, the other backend, and last more bounds tied), and a segment no
+attempt answers is failed (its points are rejected), never passed on.
 """
 
 from __future__ import annotations
@@ -38,7 +39,17 @@ import scipy.sparse as sp
 from pathcorr.errors import PlanningError, unknown_choice
 
 from .segment_data import Packed
-from .segment_rescue import FEASIBILITY, POLISHABLE, excess, objective, polish, solve_chained, solve_rescaled
+from .segment_merge import COARSE, solve_merged, tied
+from .segment_rescue import (
+    FEASIBILITY,
+    POLISHABLE,
+    ZERO,
+    excess,
+    objective,
+    polish,
+    solve_chained,
+    solve_rescaled,
+)
 
 TOLERANCE = 1e-10
 """Clarabel's gap and feasibility tolerances (both backends): at the default 1e-8 the
@@ -221,11 +232,15 @@ class Answer:
 
     ``u`` (m, 6) limit units, or ``None`` (every attempt failed: the segment's points are
     rejected); ``attempts``: ``"<how>: <status>[, excess <e>]"`` per solve tried, in order
-    (one entry when the first solve was accepted).
+    (one entry when the first solve was accepted); ``tied``: 0, or the level (limit units)
+    below which rate and anchor bounds were solved as zero in ``u`` when only a
+    :data:`planner.segment_merge.COARSE` level answered (feasible, optimal for the
+    tightened problem).
     """
 
     u: np.ndarray | None
     attempts: tuple[str, ...]
+    tied: float = 0.0
 
     @property
     def retried(self) -> bool:
@@ -266,16 +281,23 @@ class SegmentSolvers:
         """Solve ``data``; accept only a solved answer within :data:`FEASIBILITY`, else retry.
 
         An answer beyond it by at most :data:`POLISHABLE` is first moved inside
-        (:func:`polish`). The retries: the rescaled problem (:func:`solve_rescaled`), the
-        chain form (:func:`solve_chained`, up to :data:`CHAINED_MAX` points) and the other
-        backend's compiled problem (first, if the answer in hand is "almost solved" within
-        :data:`FEASIBILITY`: the cheaper retry). The first solved answer within
-        :data:`FEASIBILITY` is taken; failing that, the "almost solved" one within it with
-        the least objective; failing that, none (the segment's points are failed).
+        (:func:`polish`). The retries: if a rate or anchor bound is below
+        :data:`planner.segment_rescue.ZERO`, the problem with those bounds tied
+        (:func:`planner.segment_merge.solve_merged`: its cones without interior, on which
+        the others stall, become shared variables); the rescaled problem
+        (:func:`solve_rescaled`), the chain form (:func:`solve_chained`, up to
+        :data:`CHAINED_MAX` points) and the other backend's compiled problem (first, if the
+        answer in hand is "almost solved" within :data:`FEASIBILITY`: the cheaper retry);
+        last, while nothing is within :data:`FEASIBILITY`, the merged form if not tried
+        yet (nothing tied: the same problem, another factorisation), then the tied problem
+        at each :data:`planner.segment_merge.COARSE` level that ties more (``Answer.tied``). The
+        first solved answer within :data:`FEASIBILITY` is taken; failing that, the "almost
+        solved" one within it with the least objective; failing that, none (the segment's
+        points are failed).
         """
         attempts: list[str] = []
-        almost: list[tuple[float, np.ndarray]] = []
-        for how, attempt in self._attempts(data, lambda: bool(almost)):
+        almost: list[tuple[float, np.ndarray, float]] = []
+        for how, attempt, level in self._attempts(data, lambda: bool(almost)):
             u, status = attempt()
             e = excess(data, u) if u is not None else float("inf")
             attempts.append(f"{how}: {status}" + (f", excess {e:.1e}" if u is not None and e > 0 else ""))
@@ -285,25 +307,40 @@ class SegmentSolvers:
                 attempts[-1] += f" (polished: {e:.1e})" if u is not None else " (not polishable)"
             if u is not None and e <= FEASIBILITY:
                 if status == SOLVED:
-                    return Answer(u, tuple(attempts))
-                almost.append((objective(data, u), u))
+                    return Answer(u, tuple(attempts), level)
+                almost.append((objective(data, u), u, level))
         if almost:
-            return Answer(min(almost, key=lambda ou: ou[0])[1], tuple(attempts))
+            _, u, level = min(almost, key=lambda candidate: candidate[0])
+            return Answer(u, tuple(attempts), level)
         return Answer(None, tuple(attempts))
 
     def _attempts(self, data: Packed, usable):
-        """The solves to try in order; ``usable()`` says whether an "almost solved" answer
-        within :data:`FEASIBILITY` is at hand (the compiled other backend is then asked
-        first: it is the cheaper retry)."""
+        """The solves to try in order, as ``(how, solve, tied level)``; ``usable()`` says
+        whether an "almost solved" answer within :data:`FEASIBILITY` is at hand (the
+        compiled other backend is then asked first: it is the cheaper retry; the coarse
+        merged problems are not asked at all)."""
         if self._other is None:
             self._other = SegmentSolvers(BACKENDS[1 - BACKENDS.index(self.backend)])
         other = self._other
-        yield self.backend, lambda: self.get(data.m).solve(data)
+        yield self.backend, lambda: self.get(data.m).solve(data), 0.0
+        done = tied(data, ZERO)
+        if done.any():  # (almost) zero-radius cones, on which the retries below stall
+            yield "merged", lambda: solve_merged(data, TOLERANCE), 0.0
+        else:
+            done = None  # the merged form not tried yet
         first = usable()
         if first:
-            yield other.backend, lambda: other.get(data.m).solve(data)
-        yield "rescaled", lambda: solve_rescaled(data, TOLERANCE)
+            yield other.backend, lambda: other.get(data.m).solve(data), 0.0
+        yield "rescaled", lambda: solve_rescaled(data, TOLERANCE), 0.0
         if data.m <= CHAINED_MAX:  # its translations are dense in the chain form
-            yield "chained", lambda: solve_chained(data, TOLERANCE)
+            yield "chained", lambda: solve_chained(data, TOLERANCE), 0.0
         if not first:
-            yield other.backend, lambda: other.get(data.m).solve(data)
+            yield other.backend, lambda: other.get(data.m).solve(data), 0.0
+        for level in (ZERO, *COARSE):  # the last resort, while nothing answered: the merged form
+            now = tied(data, level)      # (translations first: another factorisation), then more tied
+            if usable() or (done is not None and np.array_equal(now, done)):
+                continue
+            done = now
+            exact = level == ZERO
+            yield ("merged" if exact else f"merged below {level:g}"), \
+                (lambda below=level: solve_merged(data, TOLERANCE, below)), 0.0 if exact else level

@@ -49,6 +49,34 @@ the compiled direct-Clarabel problem reports NumericalError (found by a seeded s
 TINY_RATE = 8
 """Seed of a 12-point instance which, with a rate limit of 1e-6 m/m, cvxpy answered only
 "almost solved" with a violation of 5.9e-8 limit units (and direct Clarabel 8.8e-8)."""
+ZERO_RADIUS = dict(seed=11, n=11, cov_kind="full", zero_steps=True, rate=1e-9, zero_dof=False)
+"""The property test's instance (:func:`transformed`) that no solve answered within the
+tolerance (found failing for both backends): rate bounds of 0 .. 1.4e-8 limit units along
+a chain of 10 points, cones without interior (Clarabel NumericalError, InsufficientProgress,
+"almost solved" 1.5e-8 beyond a bound) until they were solved as equalities
+(:mod:`planner.segment_merge`)."""
+
+
+def transformed(seed: int, n: int, cov_kind: str, zero_steps: bool, rate: float | None, zero_dof: bool):
+    """``random_instance(default_rng(seed), n)`` made degenerate as the property test draws it:
+    a rate limit of ``rate`` m/m (``None``: as drawn), one DOF limited to 0, half the path
+    steps of length 0, covariances rank-deficient ("rank": exact zeros) or near-singular
+    ("near": 1e-20 of the rest) instead of "full"."""
+    rng = np.random.default_rng(seed)
+    limits, distance, c, cov, linked = random_instance(rng, n)
+    if rate is not None:
+        limits = dataclasses.replace(limits, rate=rate)
+    if zero_dof:
+        dof = limits.dof.copy()
+        dof[int(rng.integers(0, 6))] = 0.0
+        limits = dataclasses.replace(limits, dof=dof)
+    if zero_steps:
+        distance = np.where(rng.random(n - 1) < 0.5, 0.0, distance)
+    if cov_kind != "full":
+        lam, V = np.linalg.eigh(cov)
+        lam[:, :int(rng.integers(1, 4))] = 0.0 if cov_kind == "rank" else 1e-20 * lam[:, -1:]
+        cov = np.einsum("nij,nj,nkj->nik", V, lam, V)
+    return limits, distance, c, cov, linked
 
 
 def _first_status(backend: str, limits, distance, c, cov, linked) -> str:
@@ -81,6 +109,17 @@ def test_tiny_rate_limit_is_solved_by_both_backends(solvers) -> None:
     assert SOLVED not in _first_status("cvxpy", limits, distance, c, cov, linked)
     result = LimitsProblem(limits, distance, solvers).solve(c, cov, linked)
     assert not result.failed.any() and result.retried >= 1
+    assert violation_lu(result.correction, limits, distance, linked) <= FEASIBILITY
+    expected = reference(limits, distance, c, cov, linked)
+    assert objective(result.correction, c, cov, limits) <= objective(expected, c, cov, limits) * (1 + 1e-6)
+    np.testing.assert_allclose(result.correction, expected, atol=1e-6)
+
+
+def test_zero_radius_rate_cones_are_solved_by_both_backends(solvers) -> None:
+    limits, distance, c, cov, linked = transformed(**ZERO_RADIUS)
+    assert SOLVED not in _first_status(solvers.backend, limits, distance, c, cov, linked)
+    result = LimitsProblem(limits, distance, solvers).solve(c, cov, linked)
+    assert not result.failed.any() and result.notes == () and result.tied == 0
     assert violation_lu(result.correction, limits, distance, linked) <= FEASIBILITY
     expected = reference(limits, distance, c, cov, linked)
     assert objective(result.correction, c, cov, limits) <= objective(expected, c, cov, limits) * (1 + 1e-6)
@@ -172,20 +211,7 @@ def test_a_nan_correction_fails_its_point_only(solvers) -> None:
        zero_steps=st.booleans(), rate=st.sampled_from([None, 1e-6, 1e-9, 0.0]), zero_dof=st.booleans())
 def test_random_instances_are_solved_within_the_tolerance(solvers, seed, n, cov_kind, zero_steps, rate,
                                                          zero_dof) -> None:
-    rng = np.random.default_rng(seed)
-    limits, distance, c, cov, linked = random_instance(rng, n)
-    if rate is not None:
-        limits = dataclasses.replace(limits, rate=rate)
-    if zero_dof:
-        dof = limits.dof.copy()
-        dof[int(rng.integers(0, 6))] = 0.0
-        limits = dataclasses.replace(limits, dof=dof)
-    if zero_steps:
-        distance = np.where(rng.random(n - 1) < 0.5, 0.0, distance)
-    if cov_kind != "full":  # rank-deficient (exact zeros) or near-singular (1e-20 of the rest)
-        lam, V = np.linalg.eigh(cov)
-        lam[:, :int(rng.integers(1, 4))] = 0.0 if cov_kind == "rank" else 1e-20 * lam[:, -1:]
-        cov = np.einsum("nij,nj,nkj->nik", V, lam, V)
+    limits, distance, c, cov, linked = transformed(seed, n, cov_kind, zero_steps, rate, zero_dof)
     result = LimitsProblem(limits, distance, solvers).solve(c, cov, linked)
     assert not result.failed.any(), result.notes
     assert violation_lu(result.correction, limits, distance, linked) <= FEASIBILITY
