@@ -22,8 +22,11 @@ optimum of a problem whose feasible set lies within the original's: feasible, an
 for bounds that are zero. At ``below`` = :data:`planner.segment_rescue.ZERO` (the level
 below which the rescaled problem takes a cone as an equality already) it is as exact as
 the other answers; at the :data:`COARSE` levels, the last resort before the points are
-rejected, its objective may exceed the exact optimum's by what the tied bounds would
-have allowed (measured in docs/architecture.md, "limits QP": < 2.3e-5 relative, 1 um).
+rejected (counted: :attr:`planner.limits.LimitsResult.tied`), its objective may exceed the
+exact optimum's by what the tied bounds would have allowed (on a 7-point instance with
+bounds of 2e-6 .. 8e-6 tied at 1e-5: 2.3e-5 relative, 1 um; ``python -m
+benchmarks.limits_degenerate`` prints how often a coarse level answers and how far the
+answers are from an independent solve).
 
 Units: limit units throughout (both balls radius 1, see :mod:`planner.limits`).
 """

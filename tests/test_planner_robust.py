@@ -55,7 +55,9 @@ tolerance (found failing for both backends): rate bounds of 0 .. 1.4e-8 limit un
 a chain of 10 points, cones without interior (Clarabel NumericalError, InsufficientProgress,
 "almost solved" 1.5e-8 beyond a bound) until they were solved as equalities
 (:mod:`planner.segment_merge`)."""
-
+COARSE_TIE = dict(seed=1558692552, n=14, cov_kind="full", zero_steps=True, rate=1e-9, zero_dof=False)
+"""Instance 350 of benchmarks/limits_degenerate.py: rate bounds of 0 .. 1e-7 limit units,
+answered within the tolerance only with the bounds below 1e-7 tied (a coarse level)."""
 
 def transformed(seed: int, n: int, cov_kind: str, zero_steps: bool, rate: float | None, zero_dof: bool):
     """``random_instance(default_rng(seed), n)`` made degenerate as the property test draws it:
@@ -120,6 +122,16 @@ def test_zero_radius_rate_cones_are_solved_by_both_backends(solvers) -> None:
     assert SOLVED not in _first_status(solvers.backend, limits, distance, c, cov, linked)
     result = LimitsProblem(limits, distance, solvers).solve(c, cov, linked)
     assert not result.failed.any() and result.notes == () and result.tied == 0
+    assert violation_lu(result.correction, limits, distance, linked) <= FEASIBILITY
+    expected = reference(limits, distance, c, cov, linked)
+    assert objective(result.correction, c, cov, limits) <= objective(expected, c, cov, limits) * (1 + 1e-6)
+    np.testing.assert_allclose(result.correction, expected, atol=1e-6)
+
+
+def test_a_coarse_tie_is_counted_and_close_to_the_optimum(solvers) -> None:
+    limits, distance, c, cov, linked = transformed(**COARSE_TIE)
+    result = LimitsProblem(limits, distance, solvers).solve(c, cov, linked)
+    assert not result.failed.any() and result.tied == 1
     assert violation_lu(result.correction, limits, distance, linked) <= FEASIBILITY
     expected = reference(limits, distance, c, cov, linked)
     assert objective(result.correction, c, cov, limits) <= objective(expected, c, cov, limits) * (1 + 1e-6)
