@@ -59,6 +59,7 @@ from pathcorr.archive import (
     write_run,
     write_training,
 )
+from pathcorr.archive.packing import PACK
 from pathcorr.archive.results import PIPELINE, outcome_result
 from pathcorr.cell.loader import default_cell_path, load_cell
 from pathcorr.correction.pipeline import Features
@@ -119,15 +120,26 @@ def make_archive(root: Path, runs: int, seed: int) -> None:
     (root / "complete").write_text(f"{runs} runs\n")
 
 
+def _plain(group: zarr.Group, names: tuple[str, ...]) -> None:
+    """The arrays ``names`` of one group with zarr alone: loose ones as arrays, packed ones
+    cut from the group's pack (format 3) by the offsets in its completion record."""
+    specs = group.attrs["pathcorr_complete"]["arrays"]
+    packed = [n for n in names if "at" in specs[n]]
+    data = group[PACK][...] if packed else None
+    for name in names:
+        if name in packed:
+            s = specs[name]
+            dtype = np.dtype(s["dtype"])
+            np.frombuffer(data, dtype, int(np.prod(s["shape"])), s["at"]).reshape(s["shape"])
+        else:
+            group[name][...]
+
+
 def plain_zarr(root: Path, run_ids: list[str]) -> None:
     """Read what a recomputation reads, run by run, with zarr alone."""
     for r in run_ids:
-        group = zarr.open_group(root / "runs" / r, mode="r")
-        for name in RUN_ARRAYS:
-            group[name][...]
-        outcome = zarr.open_group(root / "runs" / r / "results" / PIPELINE, mode="r")
-        for name in OLD_ARRAYS:
-            outcome[name][...]
+        _plain(zarr.open_group(root / "runs" / r, mode="r"), RUN_ARRAYS)
+        _plain(zarr.open_group(root / "runs" / r / "results" / PIPELINE, mode="r"), OLD_ARRAYS)
 
 
 def archive_read(root: Path, run_ids: list[str], batch: int = 8) -> None:

@@ -1,8 +1,9 @@
 """A writer killed (SIGKILL) in the middle of a run leaves a readable archive.
 
 The writer is a real process archiving real runs in a loop through a store wrapper that,
-at the fifth of the ten chunk writes of run ``run-003`` (the first four done), signals the
-test and sleeps; the test then kills it. Truth: the records the writer was given.
+at the second of the two chunk writes of run ``run-003`` (its profiles and the pack of its
+other arrays; the first one done), signals the test and sleeps; the test then kills it.
+Truth: the records the writer was given.
 """
 
 from __future__ import annotations
@@ -34,16 +35,16 @@ from pathcorr.archive import open_archive, write_run
 root, template, ready, paused = sys.argv[1:5]
 
 class PausingStore(zarr.storage.WrapperStore):
-    '''Writes through to the wrapped store; at the 5th chunk write of run `paused`, it waits
-    until the first 4 are done, touches the `ready` file and sleeps instead of writing.'''
+    '''Writes through to the wrapped store; at the 2nd chunk write of run `paused`, it waits
+    until the first is done, touches the `ready` file and sleeps instead of writing.'''
     started = done = 0
 
     async def set(self, key, value):
         chunk = key.startswith(f"runs/{paused}/") and "/c/" in key
         if chunk:
             PausingStore.started += 1
-            if PausingStore.started == 5:
-                while PausingStore.done < 4:
+            if PausingStore.started == 2:
+                while PausingStore.done < 1:
                     await asyncio.sleep(0.01)
                 open(ready, "w").close()
                 await asyncio.sleep(3600)
@@ -91,9 +92,9 @@ def test_a_writer_killed_mid_run_leaves_earlier_runs_intact(tmp_path, record):
     assert set(infos) == {"run-000", "run-001", "run-002", "run-003"}
     assert [infos[f"run-00{i}"].status for i in range(3)] == [COMPLETE] * 3
     assert infos["run-003"].status == INCOMPLETE and infos["run-003"].summary is not None
-    written = [p for p in (root / "runs/run-003").glob("*/c") if any(p.rglob("*"))]
-    complete = [p for p in (root / "runs/run-000").glob("*/c") if any(p.rglob("*"))]
-    assert 4 <= len(written) < len(complete)  # the kill came in the middle of the run's arrays
+    written = [p for p in (root / "runs/run-003").glob("**/c") if any(p.rglob("*"))]
+    complete = [p for p in (root / "runs/run-000").glob("**/c") if any(p.rglob("*"))]
+    assert len(written) == 1 < len(complete) == 2  # the kill came in the middle of the run's arrays
     for i in range(3):
         run = read_run(archive, f"run-00{i}")
         assert run.workobject_id == f"body-{i}"

@@ -124,7 +124,8 @@ def test_records_written_before_the_attribute_check_still_read(root, job):
     """Old archives: a completion record of arrays alone (no attrs_crc32, no children) reads as
     before; their attributes are not checked (nothing to check them against)."""
     for path in (root / "runs/r1/zarr.json", root / f"runs/r1/results/{PIPELINE}/zarr.json"):
-        _edit(path, lambda a: a.update(pathcorr_complete={"arrays": a["pathcorr_complete"]["arrays"]}))
+        _edit(path, lambda a: a.update(pathcorr_complete={  # the pack (format 3) is not a check
+            k: v for k, v in a["pathcorr_complete"].items() if k in ("arrays", "pack")}))
     _edit(root / "runs/r1/zarr.json", lambda a: a.__setitem__("workobject_id", "body-old"))
     run = read_run(open_archive(root), "r1")
     assert run.workobject_id == "body-old" and set(run.results) == {PIPELINE}
@@ -132,23 +133,24 @@ def test_records_written_before_the_attribute_check_still_read(root, job):
 
 
 @pytest.mark.parametrize("version, shown",
-                         [(True, "true"), (1.0, "1.0"), ("1", '"1"'), (2.0, "2.0"), (3, "3")])
-def test_only_the_integer_format_versions_1_and_2_are_accepted(root, capsys, version, shown):
+                         [(True, "true"), (1.0, "1.0"), ("1", '"1"'), (3.0, "3.0"), (4, "4")])
+def test_only_the_integer_format_versions_1_2_and_3_are_accepted(root, capsys, version, shown):
     _edit(root / "zarr.json", lambda a: a.__setitem__("pathcorr_archive_format", version))
     for mode in ("r", "a"):
         with pytest.raises(ArchiveError, match=f"unknown archive format version {shown}; this pathcorr "
-                                               "reads version 2 .and 1"):
+                                               "reads version 3 .and 1, 2"):
             open_archive(root, mode=mode)
     _one_line_error(capsys, ["runs", "list", str(root)], f"unknown archive format version {shown}")
 
 
-def test_a_version_1_archive_reads_as_is_and_is_upgraded_when_written_to(root, job):
-    _edit(root / "zarr.json", lambda a: a.__setitem__("pathcorr_archive_format", 1))
+@pytest.mark.parametrize("version", [1, 2])
+def test_an_older_archive_reads_as_is_and_is_upgraded_when_written_to(root, job, version):
+    _edit(root / "zarr.json", lambda a: a.__setitem__("pathcorr_archive_format", version))
     run = read_run(open_archive(root), "r1")
     assert np.array_equal(run.corrections.eq8, job.corrections.eq8, equal_nan=True)
-    assert json.loads((root / "zarr.json").read_text())["attributes"]["pathcorr_archive_format"] == 1
+    assert json.loads((root / "zarr.json").read_text())["attributes"]["pathcorr_archive_format"] == version
     open_archive(root, mode="a")
-    assert json.loads((root / "zarr.json").read_text())["attributes"]["pathcorr_archive_format"] == 2
+    assert json.loads((root / "zarr.json").read_text())["attributes"]["pathcorr_archive_format"] == 3
 
 
 def _cell_nodes(root: Path) -> list[str]:

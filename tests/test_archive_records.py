@@ -211,15 +211,17 @@ def test_results_added_later_are_write_once(job, archive):
 
 
 def test_a_corrupt_chunk_of_one_run_fails_that_run_only(job, archive, tmp_path):
+    """eq8 is one of the run's packed arrays: a flipped bit in the pack names them all."""
     for run_id in ("r1", "r2"):
         write_run(archive, _run(job, run_id))
-    chunk = next(p for p in (tmp_path / "a/runs/r1/eq8/c").rglob("*") if p.is_file())
+    chunk = next(p for p in (tmp_path / "a/runs/r1/pathcorr_pack/c").rglob("*") if p.is_file())
     raw = bytearray(chunk.read_bytes())
-    raw[7] ^= 0x01
+    raw[len(raw) // 2] ^= 0x01
     chunk.write_bytes(bytes(raw))
-    with pytest.raises(ArchiveError, match=rf"archive {tmp_path / 'a'}: runs/r1: array 'eq8' is corrupt"):
+    with pytest.raises(ArchiveError, match=rf"archive {tmp_path / 'a'}: runs/r1: the pack 'pathcorr_pack' "
+                                           r"holding arrays .*'eq8'.* is (corrupt|unreadable)"):
         read_run(archive, "r1")
-    with pytest.raises(ArchiveError, match="runs/r1: array 'eq8'"):
+    with pytest.raises(ArchiveError, match="runs/r1: the pack 'pathcorr_pack' holding array 'eq8' is"):
         read_field(archive, "eq8", ["r2", "r1"])
     _assert_runs_equal(read_run(archive, "r2"), _run(job, "r2"))
 

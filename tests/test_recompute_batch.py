@@ -133,14 +133,15 @@ def test_one_and_two_workers_write_identical_results(base, tmp_path, clusters):
 
 
 def test_a_corrupt_chunk_fails_its_run_only_and_the_exit_code_says_so(archive, clusters, capsys):
-    chunk = next(p for p in (archive / "runs/r2/features/c").rglob("*") if p.is_file())
-    raw = bytearray(chunk.read_bytes())
-    raw[5] ^= 0x10
+    chunk = next(p for p in (archive / "runs/r2/pathcorr_pack/c").rglob("*") if p.is_file())
+    raw = bytearray(chunk.read_bytes())  # the pack holding features and the run's other small arrays
+    raw[len(raw) // 2] ^= 0x10
     chunk.write_bytes(bytes(raw))
     address = clusters[2].scheduler.address
     assert main(["recompute", str(archive), "--scheduler", address]) == RUNS_FAILED
     out = capsys.readouterr().out
-    assert f"run r2: failed: archive {archive}: runs/r2: array 'features' is corrupt" in out
+    assert f"run r2: failed: archive {archive}: runs/r2: the pack 'pathcorr_pack' holding arrays" in out
+    assert "'features'" in out
     assert "2 runs recomputed, 1 failed" in out
     rows = {line.split()[2]: line.split() for line in out.splitlines() if line.strip().startswith("eq8 ")}
     assert rows["S01"][:4] == ["eq8", "meas", "S01", "2"]  # per point over the two runs recomputed

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from .nodes import COMPLETE, DAMAGED, PARTIAL, Head
+from .packing import PACK, PACK_ATTR
 
 COMPLETE_ATTR = "pathcorr_complete"
 """Group attribute written last: the completion record ``{"arrays": {name: spec}, ...}``."""
@@ -32,10 +33,11 @@ WRITER_ATTR = "pathcorr_writer"
 """Group attribute: the random token of the writer that claimed the node."""
 FORMAT_ATTR = "pathcorr_archive_format"
 """Root attribute holding the version of pathcorr's archive layout."""
-FORMAT_VERSION = 2
-"""The layout version this code writes (2: profiles as scaled integers, prune records)."""
-READ_VERSIONS = (1, 2)
-"""The layout versions this code reads; a version-1 archive opened for writing is upgraded."""
+FORMAT_VERSION = 3
+"""The layout version this code writes (2: profiles as scaled integers, prune records; 3: a
+node's small arrays packed into one, :mod:`pathcorr.archive.packing`)."""
+READ_VERSIONS = (1, 2, 3)
+"""The layout versions this code reads; an older archive opened for writing is upgraded."""
 WAIT_FOR_WRITER = 10.0
 """Seconds a writer waits for another writer's earlier claim of the same content to complete
 before taking it for a killed writer's (:func:`earlier_claim`)."""
@@ -52,10 +54,11 @@ def attrs_crc(attrs: Mapping[str, Any]) -> int:
 
 
 def completion_record(arrays: Mapping[str, Mapping[str, Any]], attrs: Mapping[str, Any],
-                      children: list[str]) -> dict[str, Any]:
+                      children: list[str], pack: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The record completing a node: array specs, the attributes' CRC, the children's paths
-    (relative to the node) written with it."""
-    return {"arrays": dict(arrays), "attrs_crc32": attrs_crc(attrs), "children": sorted(children)}
+    (relative to the node) written with it, and the spec of its pack if it has packed arrays."""
+    record = {"arrays": dict(arrays), "attrs_crc32": attrs_crc(attrs), "children": sorted(children)}
+    return record if pack is None else {**record, PACK_ATTR: dict(pack)}
 
 
 def record_problem(record: object, attrs: Mapping[str, Any]) -> str | None:
@@ -64,6 +67,10 @@ def record_problem(record: object, attrs: Mapping[str, Any]) -> str | None:
     if not (isinstance(arrays, dict) and all(
             isinstance(s, dict) and {"shape", "dtype", "crc32"} <= s.keys() for s in arrays.values())):
         return "its completion record is malformed"
+    pack = record.get(PACK_ATTR)
+    if any("at" in s for s in arrays.values()) and not (
+            isinstance(pack, dict) and {"shape", "dtype", "crc32"} <= pack.keys()):
+        return "its completion record is malformed (packed arrays without their pack)"
     children = record.get("children", [])
     if not (isinstance(children, list) and all(isinstance(c, str) for c in children)):
         return "its completion record is malformed (children)"
@@ -78,12 +85,13 @@ def version_problem(version: object) -> str | None:
     if type(version) is int and version in READ_VERSIONS:
         return None
     return (f"unknown archive format version {json.dumps(version)}; this pathcorr reads version "
-            f"{FORMAT_VERSION} (and 1, upgraded when written to)")
+            f"{FORMAT_VERSION} (and 1, 2, upgraded when written to)")
 
 
 async def upgrade_root(store: Any) -> bool:
     """Set an older readable archive's root version to :data:`FORMAT_VERSION` before writing
-    (an older reader would take a version-2 run's integer profiles for no profiles); whether
+    (a version-1 reader would take a run's integer profiles for no profiles, a version-2 reader
+    a node's packed arrays for missing ones, i.e. damage); whether
     it was upgraded. One atomic replace of the root document; its other attributes are kept."""
     from zarr.core.buffer import default_buffer_prototype
 
@@ -139,7 +147,7 @@ def _state(path: str) -> tuple[str, Collection[str]]:
             text = data[at + len(_RECORD_KEY):].decode()
             record, end = json.JSONDecoder().raw_decode(text)
             if text[end:].strip() == "}}" and isinstance(record.get("arrays"), dict):
-                return COMPLETE, record["arrays"].keys()
+                return COMPLETE, {*record["arrays"], PACK}
         attrs = json.loads(data)["attributes"]
         return (_OPEN if WRITER_ATTR in attrs or COMPLETE_ATTR in attrs else _GROUP), ()
     except (OSError, ValueError, KeyError, TypeError, AttributeError):

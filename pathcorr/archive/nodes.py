@@ -51,7 +51,9 @@ class Head:
     ``status`` is :data:`COMPLETE`, :data:`INCOMPLETE` (its writer has not finished or was
     killed) or :data:`DAMAGED` (``problem`` says why). ``arrays`` maps each array name of a
     complete node to its completion record ``{"shape", "dtype", "crc32"}``; ``pruned`` is the
-    record's note of arrays dropped since (``{"time", "arrays", "bytes"}``), else None.
+    record's note of arrays dropped since (``{"time", "arrays", "bytes"}``), else None;
+    ``pack`` the record of the array holding its packed arrays (:mod:`pathcorr.archive.packing`),
+    else None.
     """
 
     path: str
@@ -60,6 +62,7 @@ class Head:
     arrays: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     problem: str = ""
     pruned: Mapping[str, Any] | None = None
+    pack: Mapping[str, Any] | None = None
 
     @property
     def name(self) -> str:

@@ -369,7 +369,7 @@ def write_run(archive: ArchiveStore, run: RunRecord) -> None:
             path = f"{kind}/{check_name(ref, kind[:-1] + ' id')}"
             archive.complete_head(archive.head(path), path)
     node, results = _run_node(run)
-    archive.write_node(_run_path(archive, run.run_id, known=False), node, results)
+    archive.write_node(_run_path(archive, run.run_id, known=False), node, results, loose=PROFILE_ARRAYS)
 
 
 def _results(archive: ArchiveStore, path: str) -> dict[str, Result]:

@@ -32,6 +32,7 @@ from pathcorr.errors import ArchiveError
 
 from .integrity import COMPLETE_ATTR
 from .nodes import doc_key, group_doc
+from .packing import is_packed
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,7 @@ async def _prune(archive: ArchiveStore, path: str, names: tuple[str, ...], now: 
         raise ArchiveError(f"{archive.label}: {path} does not exist")
     attrs: dict[str, Any] = dict(doc["attributes"])
     record = dict(attrs.pop(COMPLETE_ATTR))
-    drop = sorted(n for n in names if n in record["arrays"])
+    drop = sorted(n for n in names if n in record["arrays"] and not is_packed(record["arrays"][n]))
     freed = 0
     if drop:
         freed = sum([await _size(archive, f"{path}/{n}") for n in drop])

@@ -7,7 +7,8 @@ written once and never changed afterwards (docs/archive.md):
    that is read back, so two writers can never both own one node;
 2. the arrays' metadata, then their chunks, are written (an array's ``zarr.json`` and its
    one chunk, raw or blosc-compressed, go straight to the store, byte for byte what zarr
-   writes for an uncompressed one, which costs a fraction of zarr's array machinery);
+   writes for an uncompressed one); the small arrays are packed into one array first
+   (:mod:`pathcorr.archive.packing`);
 3. child nodes, each complete on its own, are written;
 4. *complete*: the group's ``zarr.json`` is replaced in one write by one that also holds the
    completion record ``pathcorr_complete``: per array its shape, dtype and CRC-32, the CRC-32
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import json
 import os
 import time
@@ -36,7 +38,7 @@ import numpy as np
 from zarr.abc.store import Store
 from zarr.core.buffer import Buffer, default_buffer_prototype
 from zarr.core.sync import sync
-from zarr.storage import FsspecStore, LocalStore
+from zarr.storage import LocalStore
 
 from pathcorr.errors import ArchiveError, unknown_choice
 
@@ -53,6 +55,7 @@ from .integrity import (
     upgrade_root,
     version_problem,
 )
+from .locations import make_store
 from .nodes import (
     COMPLETE,
     DAMAGED,
@@ -67,25 +70,16 @@ from .nodes import (
 from .nodes import NodeExists as _NodeExists
 from .nodes import doc_key as _key
 from .nodes import group_doc as _group_doc
+from .packing import PACK, PACK_ATTR, is_packed, pack, packed_names, unpack
 
 _ERRORS = (OSError, ValueError, KeyError, TypeError, IndexError, RuntimeError)
 """What zarr, numcodecs, json and the stores raise on bad data (wrapped into ArchiveError)."""
 _CONCURRENCY = 64
 
 
-def _make_store(url: str | Path | Store, read_only: bool) -> tuple[Store, str]:
-    """A zarr store for a directory, a store URL (``memory://``, ``s3://``, ...) or a store."""
-    if isinstance(url, Store):
-        return url, str(url)
-    text = str(url)
-    if text.startswith("file://"):
-        return LocalStore(text.removeprefix("file://"), read_only=read_only), text
-    if "://" in text:
-        try:
-            return FsspecStore.from_url(text, read_only=read_only), text
-        except (*_ERRORS, ImportError) as exc:
-            raise ArchiveError(f"archive {text}: cannot open the store URL ({exc})") from exc
-    return LocalStore(text, read_only=read_only), text
+def _decode(meta: Buffer | None, chunk: Buffer | None, spec: Mapping[str, Any]) -> np.ndarray:
+    """An array of its own from its metadata document and chunk, as its record ``spec`` says."""
+    return decode_raw(meta, chunk, tuple(spec["shape"]), np.dtype(spec["dtype"]).newbyteorder("<"))
 
 
 class ArchiveStore:
@@ -177,7 +171,8 @@ class ArchiveStore:
                     break
         if problem is not None:
             return Head(path, DAMAGED, user, problem=problem)
-        return Head(path, COMPLETE, user, record["arrays"], pruned=record.get("pruned"))
+        return Head(path, COMPLETE, user, record["arrays"], pruned=record.get("pruned"),
+                    pack=record.get(PACK_ATTR))
 
     async def _heads(self, parent: str) -> tuple[Head, ...]:
         names = sorted(set(await self._entries(parent)))
@@ -205,24 +200,36 @@ class ArchiveStore:
                                    + unknown_choice("array", name, tuple(head.arrays)))
         selected = tuple(n for n in selected if n not in skip)
         specs = head.arrays
-        keys = [k for n in selected
+        packed = [n for n in selected if is_packed(specs[n])]
+        stored = [n for n in selected if n not in packed] + ([PACK] if packed else [])
+        specs = {**specs, PACK: head.pack} if packed else specs  # a record with packed arrays has one
+        keys = [k for n in stored
                 for k in (_key(f"{path}/{n}"), chunk_key(f"{path}/{n}", len(specs[n]["shape"])))]
         got = iter(await self._get_many(keys))
-        arrays = [self._read_array(path, n, specs[n], (next(got), next(got))) for n in selected]
-        return Node(dict(zip(selected, arrays, strict=True)), head.attrs,
-                    (head.pruned or {}).get("time"))
+        arrays = {}
+        for n in stored:
+            what = (f"array {n!r}" if n != PACK else f"the pack {PACK!r} holding array"
+                    + ("s " if len(packed) > 1 else " ") + ", ".join(map(repr, packed)))
+            arrays[n] = self._read_array(path, specs[n], functools.partial(
+                _decode, next(got), next(got), specs[n]), what)
+        for n in packed:
+            arrays[n] = self._read_array(path, specs[n], functools.partial(unpack, arrays[PACK], specs[n]),
+                                         f"array {n!r} (packed in {PACK!r})")
+        return Node({n: arrays[n] for n in selected}, head.attrs, (head.pruned or {}).get("time"))
 
-    def _read_array(self, path: str, name: str, spec: Mapping[str, Any],
-                          raw: tuple[Buffer | None, Buffer | None]) -> np.ndarray:
-        """One array, decoded from its ``raw`` (metadata document, chunk)."""
+    def _read_array(self, path: str, spec: Mapping[str, Any], decode: Callable[[], np.ndarray],
+                    what: str) -> np.ndarray:
+        """One array (``what``, for messages), by ``decode`` (from its metadata and chunk, or
+        from the node's pack), checked against its completion-record ``spec``."""
         try:
-            dtype = np.dtype(spec["dtype"]).newbyteorder("<")
-            a = decode_raw(*raw, tuple(spec["shape"]), dtype)
+            a = decode()
+            good = (list(a.shape) == spec["shape"] and a.dtype.name == spec["dtype"]
+                    and crc(a) == spec["crc32"])
         except _ERRORS as exc:
-            raise ArchiveError(f"{self.label}: {path}: array {name!r} is unreadable "
+            raise ArchiveError(f"{self.label}: {path}: {what} is unreadable "
                                f"({type(exc).__name__}: {exc})") from exc
-        if list(a.shape) != spec["shape"] or a.dtype.name != spec["dtype"] or crc(a) != spec["crc32"]:
-            raise ArchiveError(f"{self.label}: {path}: array {name!r} is corrupt (its data do not "
+        if not good:
+            raise ArchiveError(f"{self.label}: {path}: {what} is corrupt (its data do not "
                                "match the completion record)")
         return a
 
@@ -265,8 +272,12 @@ class ArchiveStore:
         return sweep_partials(Path(store.root), time.time())
 
     def write_node(self, path: str, node: Node, children: Mapping[str, Node] | None = None,
-                   vet: Callable[[], Awaitable[str | None]] | None = None) -> str | None:
+                   vet: Callable[[], Awaitable[str | None]] | None = None,
+                   loose: Collection[str] = ()) -> str | None:
         """Write a new node at ``path`` and its ``children`` (paths relative to it), then complete it.
+
+        Its small arrays are packed into one (:mod:`pathcorr.archive.packing`), except those
+        named in ``loose`` (kept as arrays of their own, e.g. what retention may delete).
 
         Raises :class:`ArchiveError` if anything exists at ``path`` already: archived data is
         never overwritten. A failure midway leaves the node incomplete, never half-visible.
@@ -283,7 +294,7 @@ class ArchiveStore:
                 check_name(part, f"{path}: child node name")
             parts[rel] = self._validated(f"{path}/{rel}", child)
         try:
-            return sync(self._write(path, parts, vet))
+            return sync(self._write(path, parts, vet, frozenset(loose)))
         except _ERRORS as exc:
             raise ArchiveError(f"{self.label}: {path}: writing failed, the node stays incomplete "
                                f"({type(exc).__name__}: {exc})") from exc
@@ -317,15 +328,20 @@ class ArchiveStore:
 
     def _validated(self, path: str, node: Node) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         arrays = {check_name(n, f"{path}: array name"): prepare(path, n, a) for n, a in node.arrays.items()}
-        reserved = [k for k in node.attrs if str(k).startswith(RESERVED_PREFIX)]
+        reserved = [f"attribute {k!r}" for k in node.attrs if str(k).startswith(RESERVED_PREFIX)]
+        reserved += [f"array {n!r}" for n in arrays if n.startswith(RESERVED_PREFIX)]
         if reserved:
-            raise ArchiveError(f"{path}: attribute {reserved[0]!r} uses the reserved prefix "
-                               f"{RESERVED_PREFIX!r}")
+            raise ArchiveError(f"{path}: {reserved[0]} uses the reserved prefix {RESERVED_PREFIX!r}")
         return arrays, jsonable(dict(node.attrs), f"{path}: attributes")
 
     async def _write(self, path: str, parts: dict[str, tuple[dict[str, np.ndarray], dict]],
-                     vet: Callable[[], Awaitable[str | None]] | None = None) -> str | None:
+                     vet: Callable[[], Awaitable[str | None]] | None = None,
+                     loose: frozenset[str] = frozenset()) -> str | None:
         arrays, attrs = parts[""]
+        packed = packed_names(arrays, loose)
+        data, offsets = pack(arrays, packed) if packed else (None, {})
+        stored = {**{n: a for n, a in arrays.items() if n not in offsets},
+                  **({PACK: data} if packed else {})}
         attrs = {**attrs, WRITER_ATTR: uuid.uuid4().hex}
         await self._ensure_parents(path)
         await self._claim(path, attrs)
@@ -339,14 +355,15 @@ class ArchiveStore:
         # zarr's metadata documents, then the chunks as the codecs make them (the C-ordered
         # little-endian bytes, blosc-compressed if large), written directly.
         await self._set_many([(_key(f"{path}/{n}"), metadata_doc(a.shape, a.dtype.name))
-                              for n, a in arrays.items()]
+                              for n, a in stored.items()]
                              + [(chunk_key(f"{path}/{n}", a.ndim), encode_chunk(a))
-                                for n, a in arrays.items() if a.size])
-        await asyncio.gather(*(self._write(f"{path}/{rel}", {"": part})
+                                for n, a in stored.items() if a.size])
+        await asyncio.gather(*(self._write(f"{path}/{rel}", {"": part}, loose=loose)
                                for rel, part in parts.items() if rel))
-        specs = {n: {"shape": list(a.shape), "dtype": a.dtype.name, "crc32": crc(a)}
-                 for n, a in arrays.items()}
-        record = completion_record(specs, attrs, [rel for rel in parts if rel])
+        specs = {n: {"shape": list(a.shape), "dtype": a.dtype.name, "crc32": crc(a),
+                     **({"at": offsets[n]} if n in offsets else {})} for n, a in {**arrays, **stored}.items()}
+        record = completion_record({n: specs[n] for n in arrays}, attrs, [rel for rel in parts if rel],
+                                   specs.get(PACK))
         await self._store.set(_key(path), _group_doc({**attrs, COMPLETE_ATTR: record}))
         return None
 
@@ -412,7 +429,7 @@ def open_archive(url: str | Path | Store, mode: str = "r") -> ArchiveStore:
     """
     if mode not in ARCHIVE_MODES:
         raise ArchiveError(unknown_choice("archive mode", mode, ARCHIVE_MODES))
-    store, label = _make_store(url, read_only=mode == "r")
+    store, label = make_store(url, read_only=mode == "r")
     archive = ArchiveStore(store, label, writable=mode == "a")
     try:
         sync(archive._check_root(create=mode == "a"))
