@@ -27,7 +27,7 @@ from pathcorr.texttables import table
 SHIPPED = ("default", "upright-panel-irb2400", "frame-rail-kr210", "floor-pan-m20ia")
 """The cells under cells/ the harness runs (file stems)."""
 CELLS_DIR = default_cell_path().parent
-ROBOT_DRAWS = 8
+ROBOT_DRAWS = 4
 """Application robots of their class applying each run's tables (``calibrate``'s ``robot_draws``)."""
 """The shipped cells: installed beside the embedded default (package data), or the checkout's."""
 

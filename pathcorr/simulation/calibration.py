@@ -114,14 +114,16 @@ def _program_rows(plan, estimate, err: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def _flagged_as_ok(plan, estimate, tables: dict) -> dict:
-    """``tables`` with every flagged row replaced by the estimate at its path point, status ok
-    (what the robot would have got had its tolerance been wide enough)."""
+    """``tables`` with only their flagged rows, replaced by the estimate at the path point,
+    status ok (what the robot would have got had its tolerance been wide enough); every other
+    row rejected, so that applying the table costs the flagged rows alone."""
     out = {}
     for p in plan.programs:
         table = tables[p.program.name]
         mean, _ = point_estimates(p, estimate)
         out[p.program.name] = replace(table, rows=tuple(
-            replace(row, status="ok", correction=mean[i]) if row.status == "flagged" else row
+            replace(row, status="ok" if row.status == "flagged" else "rejected",
+                    correction=mean[i] if row.status == "flagged" else row.correction)
             for i, row in enumerate(table.rows)))
     return out
 
@@ -136,7 +138,7 @@ def calibrate(cell: Cell, runs: int, seed: int = 0, located: bool = False,
     by that many application robots of their class (the run's own and independent draws; the
     measuring robot stays): one robot's error field is correlated along its whole path, so
     with few runs the programs' ratios are dominated by a few robots (random cell 9, seal2:
-    1.44 over 4 runs, 1.16 over 16)."""
+    1.44 over 4 runs, 1.16 over 16, 1.18 over 4 runs of 4 robots each)."""
     failures: list[str] = []
     n = len(cell.measurement.points)
     try:
