@@ -53,7 +53,8 @@ def test_no_gross_vgroove_apex_with_a_root_face_and_a_hidden_gap():
     # the V-groove of a generated cell (random_cell seed 11 as of 2026-12-17): 2 mm root face,
     # 0.54 mm gap hidden, 3.06 mm deep, 58 deg, 640 points over 47 mm, seen straight down at
     # 110 mm; 1.35 % of its profiles came back ok with the apex 0.1-2 mm wrong (short bevels
-    # with outliers); now none, and 1.65 % are refused, their predicted apex sigma 0.07-0.1 mm
+    # with outliers); now none, and 1.25 % are refused (short bevels whose predicted apex sigma
+    # exceeds max_sigma, bevels with too few inliers after their foot and outliers are dropped)
     section = build_section("vgroove", {"depth": 0.00306, "angle": 1.0192722831646885,
                                         "gap": 0.00054, "root_face": 0.002})
     spec = SensorSpec(fov_width=0.047, standoff_min=0.08, standoff_max=0.14, n_points=640,

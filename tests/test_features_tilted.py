@@ -85,12 +85,12 @@ def test_no_silent_error_on_generated_fillets(n_points):
     _check("fillet", n_points, 1500, seed=n_points + 1)
 
 
-@pytest.mark.xfail(reason="V-groove root faces and backing in the groove run are split into the "
-                          "two bevels: ~5-6 % of generated profiles ok with the apex 0.1-2.5 mm "
-                          "wrong (docs/sensor.md, Limits)", strict=False)
 @pytest.mark.parametrize("n_points", [2048, 640])
-def test_no_silent_error_on_generated_vgrooves(n_points):
-    _check("vgroove", n_points, 1500, seed=n_points + 2)
+def test_no_silent_error_and_accuracy_on_generated_vgrooves(n_points):
+    # root gaps with root faces and backing, hidden bevels (docs/sensor.md, V-groove)
+    pivot, angle = _check("vgroove", n_points, 1500, seed=n_points + 2)
+    assert math.sqrt(np.mean(pivot**2)) <= PIVOT_RMS
+    assert math.sqrt(np.mean(angle**2)) <= ANGLE_RMS
 
 
 LAP_SLOW = pytest.param("lap", marks=pytest.mark.xfail(

@@ -18,6 +18,7 @@ from numba import njit
 
 from pathcorr.features import status as st
 from pathcorr.features._fit import compact
+from pathcorr.features._groove import MAX_PIECES
 from pathcorr.features.fillet import extract_fillet
 from pathcorr.features.params import (
     P_MAX_ANGLE_SIGMA,
@@ -65,11 +66,11 @@ def run_batch(profiles, code, prm, values, status, detail, rms, inliers, quality
     w = np.empty(n)
     buf = np.empty(n)
     cum = np.empty((6, n + 1))
-    breaks = np.empty(5, dtype=np.int64)
-    lines = np.empty((4, 4))
-    cuts = np.empty(4)
-    counts = np.empty(4, dtype=np.int64)
-    moments = np.zeros((4, 2))
+    breaks = np.empty(MAX_PIECES + 3, dtype=np.int64)  # a V-groove's tops and pieces
+    lines = np.empty((MAX_PIECES + 2, 4))
+    cuts = np.empty(MAX_PIECES + 2)
+    counts = np.empty(MAX_PIECES + 2, dtype=np.int64)
+    moments = np.zeros((MAX_PIECES + 2, 2))
     stats = np.zeros((4, 3))
     out = np.empty(6)
     for p in range(profiles.shape[0]):

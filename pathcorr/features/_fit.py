@@ -327,11 +327,12 @@ _WINDOW = 48
 
 @njit(cache=True, error_model="numpy")
 def segment_fit(y, z, breaks, lines, cuts, counts, n_iter, tukey_c, sigma_min, min_pts, w, buf,
-                cum, moments):
+                cum, moments, window=_WINDOW):
     """Robustly fit K lines to segments ``[breaks[k], breaks[k+1])`` and refine the breaks.
 
     Each round weights the points around every break by Tukey's biweight of their distance
-    to the nearer of its two lines, moves the break to the best two-line split nearby and
+    to the nearer of its two lines, moves the break to the best two-line split within
+    ``window`` points and
     refits both lines from the same prefix sums. Finally every line is refit (unweighted
     TLS, twice) to its segment's inliers. ``breaks`` (K+1,) int is updated in place;
     ``lines`` (K, 4) receives the lines, ``cuts`` (K,) each segment's inlier cut-off (m,
@@ -352,7 +353,7 @@ rms m).
             lo = breaks[k - 1]
             hi = breaks[k + 1]
             _prefix(y, z, lo, hi, cum, lines[k - 1], cuts[k - 1], lines[k], cuts[k], True)
-            j = _best_in_prefix(cum, hi - lo, min_pts, breaks[k] - lo, _WINDOW, 1)
+            j = _best_in_prefix(cum, hi - lo, min_pts, breaks[k] - lo, window, 1)
             if j >= 0:
                 breaks[k] = lo + j
                 _line_from_prefix(cum, 0, j, lines[k - 1])

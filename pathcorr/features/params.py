@@ -34,7 +34,9 @@ the camera's position in the laser plane, ``(camera_y, 0)`` in the sensor frame.
 0: the surface closer to perpendicular to the sensor's z axis), ``max_gap`` (m) largest
 distance from the root to the nearest inlier of either line. ``vgroove``: ``min_depth``
 (m) smallest depth of the groove below the plate tops, ``min_angle`` (rad) smallest angle
-between the bevels.
+between the bevels, ``max_bevel_gap`` (m) largest distance between a plate top's edge point
+and its bevel's first point (more: the bevel may be hidden and the surface next to the top a
+root face or the backing; ``ok=False``).
 """
 
 from __future__ import annotations
@@ -74,7 +76,7 @@ PER_KIND: dict[str, dict[str, float]] = {
     "step": {"min_height": 3e-4, "max_hidden_error": 1e-4, "camera_y": 0.035},
     "lap": {"min_height": 3e-4, "max_hidden_error": 1e-4, "camera_y": 0.035},
     "fillet": {"min_angle": math.radians(15.0), "base_side": 0.0, "max_gap": 0.002},
-    "vgroove": {"min_depth": 5e-4, "min_angle": math.radians(15.0)},
+    "vgroove": {"min_depth": 5e-4, "min_angle": math.radians(15.0), "max_bevel_gap": 3e-4},
 }
 """Kind-specific defaults, in slot order from :data:`P_KIND_A`."""
 

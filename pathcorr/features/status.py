@@ -26,6 +26,7 @@ WRONG_SIDE = 13
 CORNER_HIDDEN = 14
 BAD_SIGMA = 15
 BAD_ANGLE_SIGMA = 16
+BEVEL_HIDDEN = 17
 
 
 def reason(code: int, detail: float, params: Mapping[str, float]) -> str:
@@ -79,4 +80,12 @@ def reason(code: int, detail: float, params: Mapping[str, float]) -> str:
     if code == BAD_ANGLE_SIGMA:
         return (f"angle too uncertain: predicted sigma {math.degrees(detail):.3f} deg"
                 f" > max_angle_sigma {math.degrees(params['max_angle_sigma']):.3f} deg")
+    if code == BEVEL_HIDDEN:
+        if detail < 0.0:
+            return "bevel hidden: the groove shows one straight surface, not two bevels"
+        if math.isinf(detail):
+            return ("bevel hidden: a bevel's line does not meet its plate top at the top's edge (the"
+                    " surface next to the top is a root face or the backing)")
+        return (f"bevel hidden: {detail * 1e3:.3f} mm lost between a plate top's edge and its bevel"
+                f" > max_bevel_gap {params['max_bevel_gap'] * 1e3:.3f} mm")
     return f"unknown status {code}"
