@@ -75,13 +75,9 @@ def test_no_silent_error_and_accuracy_on_generated_edges(kind, n_points):
     assert math.sqrt(np.mean(angle**2)) <= ANGLE_RMS
 
 
-FILLET_2048 = pytest.param(2048, marks=pytest.mark.xfail(
-    reason="1 of 1500 generated fillets ok with the root 0.117 mm off (inlier rms 0.079 mm: the "
-           "wall's top or back merged into a fitted line)", strict=False))
-
-
-@pytest.mark.parametrize("n_points", [FILLET_2048, 640])
+@pytest.mark.parametrize("n_points", [2048, 640])
 def test_no_silent_error_on_generated_fillets(n_points):
+    # a surface whose robust noise is 3 times the other's holds a third surface: refused
     _check("fillet", n_points, 1500, seed=n_points + 1)
 
 
@@ -107,3 +103,13 @@ def test_no_silent_error_over_20000_generated_profiles(kind, n_points):
     if kind != "fillet":
         assert math.sqrt(np.mean(pivot**2)) <= PIVOT_RMS
         assert math.sqrt(np.mean(angle**2)) <= ANGLE_RMS
+
+
+@pytest.mark.parametrize(("n_points", "index"), [(2048, 429), (640, 1096), (640, 3817)])
+def test_fillets_whose_wall_took_a_third_surface_are_refused(n_points, index):
+    # the generator's (seed 7) fillets that came back ok with the root 0.12-0.14 mm off: the
+    # wall line's robust noise 5-7 times the base's (its points hold more than the wall face),
+    # its cut-off wide enough to take base points next to the root
+    prof, truth, sides = profiles("fillet", index + 1, SENSORS[n_points], np.random.default_rng(7))
+    right = extract_batch(prof[index:index + 1], "fillet", base_side=sides[index])[0]
+    assert not right.ok and "noise scale" in right.reason, right.reason

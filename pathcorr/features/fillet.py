@@ -50,6 +50,14 @@ _ROLE_MARGIN = math.radians(10.0)
 base to be chosen without ``base_side``."""
 
 
+_NOISE_RATIO = 3.0
+"""Largest ratio of the two surfaces' robust noise scales. A surface's range noise shows
+normal to it scaled by the cosine of its incidence, at most a factor 1.5 between base and
+wall in view; a scale several times the other's is a third surface (the wall's top or back, a
+wide fillet weld) in the surface's points, whose cut-off then takes the other surface's
+points next to the root too (root 0.12-0.14 mm off, 3 of 8000 generated fillets)."""
+
+
 @njit(cache=True, error_model="numpy")
 def _concave(ln, oy, oz):
     """True when each line's inlier centroid lies on the sensor's (``oy, oz``) side of the
@@ -99,6 +107,8 @@ def extract_fillet(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts, 
     if code != st.OK:
         return code, detail, rms, total
     ln = lines[:2]
+    if max(cuts[0], cuts[1]) > _NOISE_RATIO * min(cuts[0], cuts[1]):
+        return st.NOISE_MISMATCH, max(cuts[0], cuts[1]) / min(cuts[0], cuts[1]), rms, total
     sine = sine_between(ln[0], ln[1])
     if sine < math.sin(prm[P_KIND_A]):
         return st.NO_ANGLE, math.asin(min(sine, 1.0)), rms, total

@@ -27,6 +27,7 @@ CORNER_HIDDEN = 14
 BAD_SIGMA = 15
 BAD_ANGLE_SIGMA = 16
 BEVEL_HIDDEN = 17
+NOISE_MISMATCH = 18
 
 
 def reason(code: int, detail: float, params: Mapping[str, float]) -> str:
@@ -88,4 +89,7 @@ def reason(code: int, detail: float, params: Mapping[str, float]) -> str:
                     " surface next to the top is a root face or the backing)")
         return (f"bevel hidden: {detail * 1e3:.3f} mm lost between a plate top's edge and its bevel"
                 f" > max_bevel_gap {params['max_bevel_gap'] * 1e3:.3f} mm")
+    if code == NOISE_MISMATCH:
+        return (f"fit residual too large: one surface's robust noise scale is {detail:.1f} times the"
+                f" other's (> 3): a third surface among its points")
     return f"unknown status {code}"
