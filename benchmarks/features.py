@@ -3,7 +3,9 @@
 Run: ``.venv/bin/python benchmarks/features.py [--profiles N] [--seed S]``
 
 Simulates N step profiles (0.02 mm range noise, 2 % outliers, 5 % dropouts, random poses:
-offsets up to 3 mm, tilts up to 3 deg), then times on one core, best of several runs:
+offsets up to 3 mm, tilts up to 3 deg), then times on one core, best of ``--repeats`` runs
+(wall clock; and the batch kernel's rate per CPU second of this process, best / median /
+worst, which a loaded machine disturbs less):
 the compiled batch kernel, the single-profile API in a Python loop, and a baseline
 measured in the same run: a plain ``numpy.polyfit`` of one line per profile. Pivot errors
 are against the simulator's ground truth; "silent" counts the profiles reported ok with the
@@ -39,6 +41,17 @@ def _best_time(fn, repeats: int) -> float:
     return best
 
 
+def _cpu_times(fn, repeats: int) -> list[float]:
+    """CPU seconds of this process per call (the kernel is single-threaded: CPU time is what
+    one core spends on it, whatever else shares the machine)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+    return times
+
+
 def _polyfit_all(profiles: np.ndarray) -> None:
     for p in profiles:
         ok = ~np.isnan(p[:, 0])
@@ -49,6 +62,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--profiles", type=int, default=2000)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     spec = SensorSpec(fov_width=0.04, n_points=2048, noise_sigma=2e-5, outlier_fraction=0.02,
@@ -66,7 +80,9 @@ def main() -> None:
     n = len(profiles)
     rows = []
     batch = extract_batch(profiles, "step")
-    t_batch = _best_time(lambda: extract_batch(profiles, "step"), 5)
+    t_batch = _best_time(lambda: extract_batch(profiles, "step"), args.repeats)
+    cpu_batch = _cpu_times(lambda: extract_batch(profiles, "step"), args.repeats)
+    cpu_poly = _cpu_times(lambda: _polyfit_all(profiles), max(2, args.repeats // 2))
     loop_n = min(n, 500)
     t_loop = _best_time(lambda: [extract(p, "step") for p in profiles[:loop_n]], 3) * n / loop_n
     t_poly = _best_time(lambda: _polyfit_all(profiles), 3)
@@ -87,6 +103,10 @@ def main() -> None:
           "pivot error")
     for name, t, text in rows:
         print(f"{name:36s} {n / t:11.0f} {t / n * 1e3:11.4f} {t_poly / t:11.2f}  {text}")
+    rates = sorted(n / t for t in cpu_batch)
+    print(f"extract_batch per CPU second (one core): best {rates[-1]:.0f}, median "
+          f"{rates[len(rates) // 2]:.0f}, worst {rates[0]:.0f} profiles/s over {len(rates)} runs; "
+          f"{min(cpu_poly) / min(cpu_batch):.2f}x the baseline's CPU time; silent {silent / n:.2%}")
 
 
 if __name__ == "__main__":

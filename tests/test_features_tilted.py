@@ -16,6 +16,7 @@ numpy generator, ~3 ms per 2048-point profile, not the extractor, sets that size
 
 import math
 
+import feature_profiles
 import numpy as np
 import pytest
 from feature_profiles import SENSORS, profiles
@@ -51,20 +52,35 @@ def _extract(kind, prof, sides):
     return values, ok, tuple(reason), sigma
 
 
+_CHUNK = 5000
+"""Profiles generated and extracted at a time (5000 x 2048 points: 160 MB)."""
+
+
 def _check(kind, n_points, count, seed):
-    prof, truth, sides = profiles(kind, count, SENSORS[n_points], np.random.default_rng(seed))
-    values, ok, reason, angle_sigma = _extract(kind, prof, sides)
-    assert all(reason[i] for i in np.flatnonzero(~ok))
-    assert np.all(np.isnan(values[~ok]))
-    pivot = np.linalg.norm(values[:, :2] - truth[:, :2], axis=1)
-    angle = np.abs(values[:, 2] - truth[:, 2])
-    bad_angle = (angle > 5 * ANGLE_RMS) & (angle > 5 * angle_sigma)
-    silent = np.flatnonzero(ok & ((pivot > 1e-4) | bad_angle))
-    assert silent.size == 0, (f"{silent.size} of {count} {kind} profiles ok with errors "
-                              f"{np.round(pivot[silent][:5] * 1e3, 3)} mm, "
-                              f"{np.round(np.degrees(angle[silent][:5]), 3)} deg (seed {seed})")
-    assert ok.mean() >= AVAILABILITY[kind, n_points], sorted(set(r[:60] for r in reason if r))
-    return pivot[ok], angle[ok]
+    """Silent errors, reasons and availability of ``count`` generated profiles (one stream of
+    seed ``seed``, in chunks); returns the ok profiles' pivot and angle errors."""
+    rng = np.random.default_rng(seed)
+    pivots, angles, oks, silent_pivot, silent_angle, reasons = [], [], [], [], [], set()
+    for start in range(0, count, _CHUNK):
+        prof, truth, sides = profiles(kind, min(_CHUNK, count - start), SENSORS[n_points], rng)
+        values, ok, reason, angle_sigma = _extract(kind, prof, sides)
+        assert all(reason[i] for i in np.flatnonzero(~ok))
+        assert np.all(np.isnan(values[~ok]))
+        pivot = np.linalg.norm(values[:, :2] - truth[:, :2], axis=1)
+        angle = np.abs(values[:, 2] - truth[:, 2])
+        bad_angle = (angle > 5 * ANGLE_RMS) & (angle > 5 * angle_sigma)
+        silent = np.flatnonzero(ok & ((pivot > 1e-4) | bad_angle))
+        silent_pivot += list(pivot[silent])
+        silent_angle += list(angle[silent])
+        pivots.append(pivot[ok])
+        angles.append(angle[ok])
+        oks.append(ok)
+        reasons |= {r[:60] for r in reason if r}
+    assert not silent_pivot, (f"{len(silent_pivot)} of {count} {kind} profiles ok with errors "
+                              f"{np.round(np.array(silent_pivot[:5]) * 1e3, 3)} mm, "
+                              f"{np.round(np.degrees(silent_angle[:5]), 3)} deg (seed {seed})")
+    assert np.concatenate(oks).mean() >= AVAILABILITY[kind, n_points], sorted(reasons)
+    return np.concatenate(pivots), np.concatenate(angles)
 
 
 @pytest.mark.parametrize("n_points", [2048, 640])
@@ -89,27 +105,49 @@ def test_no_silent_error_and_accuracy_on_generated_vgrooves(n_points):
     assert math.sqrt(np.mean(angle**2)) <= ANGLE_RMS
 
 
-LAP_SLOW = pytest.param("lap", marks=pytest.mark.xfail(
-    reason="1 of 20,000 generated laps per sensor ok with the pivot 0.105-0.107 mm off: hidden "
-           "corners whose worst case sits at max_hidden_error, the bound's own samples noisy",
-    strict=False))
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("n_points", [2048, 640])
-@pytest.mark.parametrize("kind", ["step", LAP_SLOW])
-def test_no_silent_error_over_20000_generated_profiles(kind, n_points):
-    pivot, angle = _check(kind, n_points, 20_000, seed=17 + n_points)
-    if kind != "fillet":
-        assert math.sqrt(np.mean(pivot**2)) <= PIVOT_RMS
-        assert math.sqrt(np.mean(angle**2)) <= ANGLE_RMS
+@pytest.mark.parametrize("kind", ["step", "lap", "fillet", "vgroove"])
+def test_no_silent_error_over_100000_generated_profiles_per_kind(kind, n_points):
+    # 50,000 per kind and sensor, 100,000 per kind
+    pivot, angle = _check(kind, n_points, 50_000, seed=17 + n_points)
+    assert math.sqrt(np.mean(pivot**2)) <= PIVOT_RMS
+    assert math.sqrt(np.mean(angle**2)) <= ANGLE_RMS
 
 
-@pytest.mark.parametrize(("n_points", "index"), [(2048, 429), (640, 1096), (640, 3817)])
-def test_fillets_whose_wall_took_a_third_surface_are_refused(n_points, index):
+@pytest.mark.parametrize(("n_points", "index", "refused"), [(2048, 429, False), (640, 1096, True),
+                                                        (640, 3817, True)])
+def test_fillets_whose_wall_took_a_third_surface_are_refused(n_points, index, refused):
     # the generator's (seed 7) fillets that came back ok with the root 0.12-0.14 mm off: the
     # wall line's robust noise 5-7 times the base's (its points hold more than the wall face),
-    # its cut-off wide enough to take base points next to the root
+    # its cut-off wide enough to take base points next to the root. 429 is now fitted right
+    # (its wall's median from 64 samples, not 128, keeps the cut-off tight); the others
+    # are refused by the noise-ratio gate
     prof, truth, sides = profiles("fillet", index + 1, SENSORS[n_points], np.random.default_rng(7))
-    right = extract_batch(prof[index:index + 1], "fillet", base_side=sides[index])[0]
-    assert not right.ok and "noise scale" in right.reason, right.reason
+    f = extract_batch(prof[index:index + 1], "fillet", base_side=sides[index])[0]
+    if refused:
+        assert not f.ok and "robust noise" in f.reason, f.reason
+    else:
+        assert f.ok and np.linalg.norm(f.values[:2] - truth[index, :2]) < 1e-5, f.reason
+
+
+@pytest.mark.parametrize("kind", ["step", "lap", "fillet", "vgroove"])
+def test_the_generators_compiled_ray_casting_is_its_numpy_reference(kind):
+    # the compiled ray casting (which makes 100,000 profiles affordable) keeps exactly the hits
+    # the vectorised numpy version keeps, at the same ranges
+    rng = np.random.default_rng(5)
+    sensor = SENSORS[2048]
+    ys = np.linspace(-sensor.fov / 2, sensor.fov / 2, sensor.n_points)
+    dirs = np.column_stack([ys, np.full(len(ys), sensor.standoff)])
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    kept = 0
+    for _ in range(40):
+        poly, _point, _theta, side = feature_profiles._section(kind, rng)
+        poly = poly + [rng.uniform(-0.01, 0.01), sensor.standoff]
+        camera = np.array([feature_profiles.CAMERA_Y * (side if kind == "fillet" else 1.0), 0.0])
+        t, valid = feature_profiles._visible_hits(poly, dirs, camera)
+        t_ref, valid_ref = feature_profiles._visible_hits_numpy(poly, dirs, camera)
+        np.testing.assert_array_equal(valid, valid_ref)
+        np.testing.assert_allclose(t[valid], t_ref[valid], rtol=0, atol=1e-12)
+        kept += int(valid.sum())
+    assert kept > 40 * 1000

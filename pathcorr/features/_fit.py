@@ -156,6 +156,97 @@ def _prefix(y, z, a, b, cum, line1, cut1, line2, cut2, weighted):
         cum[5, k + 1] = s5
 
 
+@njit(cache=True, error_model="numpy", fastmath=_REASSOC)
+def _biweight_sums(y, z, a, b, line1, cut1, line2, cut2, out):
+    """``out`` (6,) <- the sums of (w, w y, w z, w yy, w zz, w yz) over ``[a, b)``, ``w`` the
+    Tukey biweight of the distance to the nearer of the two lines (as :func:`_prefix`); one
+    reassociated (vectorised) pass."""
+    c1y, c1z, t1y, t1z = line1[CY], line1[CZ], line1[TY], line1[TZ]
+    c2y, c2z, t2y, t2z = line2[CY], line2[CZ], line2[TY], line2[TZ]
+    inv1 = 1.0 / cut1
+    inv2 = 1.0 / cut2
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    s4 = 0.0
+    s5 = 0.0
+    for i in range(a, b):
+        yi = y[i]
+        zi = z[i]
+        u1 = ((zi - c1z) * t1y - (yi - c1y) * t1z) * inv1
+        u2 = ((zi - c2z) * t2y - (yi - c2y) * t2z) * inv2
+        v = max(1.0 - min(u1 * u1, u2 * u2), 0.0)
+        wi = v * v
+        wy = wi * yi
+        wz = wi * zi
+        s0 += wi
+        s1 += wy
+        s2 += wz
+        s3 += wy * yi
+        s4 += wz * zi
+        s5 += wy * zi
+    out[0] = s0
+    out[1] = s1
+    out[2] = s2
+    out[3] = s3
+    out[4] = s4
+    out[5] = s5
+
+
+@njit(cache=True, error_model="numpy")
+def _window_prefix(y, z, a, b, cum, line1, cut1, line2, cut2, k_lo, k_hi):
+    """Biweighted prefix sums of ``[a, b)`` (as :func:`_prefix` with ``weighted``) where a
+    split is looked for: ``cum[:, k]`` for ``k`` in ``[k_lo, k_hi]``, ``cum[:, 0]`` (zero) and
+    ``cum[:, b - a]`` (the total); the stretches outside the window are summed in one
+    vectorised pass each, without storing their prefixes."""
+    n = b - a
+    part = np.empty(6)
+    for r in range(6):
+        cum[r, 0] = 0.0
+    _biweight_sums(y, z, a, a + k_lo, line1, cut1, line2, cut2, part)
+    s0, s1, s2, s3, s4, s5 = part[0], part[1], part[2], part[3], part[4], part[5]
+    c1y, c1z, t1y, t1z = line1[CY], line1[CZ], line1[TY], line1[TZ]
+    c2y, c2z, t2y, t2z = line2[CY], line2[CZ], line2[TY], line2[TZ]
+    inv1 = 1.0 / cut1
+    inv2 = 1.0 / cut2
+    cum[0, k_lo] = s0
+    cum[1, k_lo] = s1
+    cum[2, k_lo] = s2
+    cum[3, k_lo] = s3
+    cum[4, k_lo] = s4
+    cum[5, k_lo] = s5
+    for k in range(k_lo, k_hi):
+        i = a + k
+        yi = y[i]
+        zi = z[i]
+        u1 = ((zi - c1z) * t1y - (yi - c1y) * t1z) * inv1
+        u2 = ((zi - c2z) * t2y - (yi - c2y) * t2z) * inv2
+        v = max(1.0 - min(u1 * u1, u2 * u2), 0.0)
+        wi = v * v
+        wy = wi * yi
+        wz = wi * zi
+        s0 += wi
+        s1 += wy
+        s2 += wz
+        s3 += wy * yi
+        s4 += wz * zi
+        s5 += wy * zi
+        cum[0, k + 1] = s0
+        cum[1, k + 1] = s1
+        cum[2, k + 1] = s2
+        cum[3, k + 1] = s3
+        cum[4, k + 1] = s4
+        cum[5, k + 1] = s5
+    _biweight_sums(y, z, a + k_hi, b, line1, cut1, line2, cut2, part)
+    cum[0, n] = s0 + part[0]
+    cum[1, n] = s1 + part[1]
+    cum[2, n] = s2 + part[2]
+    cum[3, n] = s3 + part[3]
+    cum[4, n] = s4 + part[4]
+    cum[5, n] = s5 + part[5]
+
+
 @njit(cache=True, error_model="numpy")
 def _tls_cost(cum, lo, hi):
     """Weighted TLS cost (m^2) of prefix range ``[lo, hi)``; 1e300 if it has no weight."""
@@ -255,7 +346,7 @@ def select(buf, lo, hi, k):
     return buf[k]
 
 
-_SCALE_SAMPLES = 128
+_SCALE_SAMPLES = 64
 """At most this many residuals per segment enter its median (evenly subsampled)."""
 
 
@@ -324,6 +415,9 @@ def robust_line(y, z, a, b, stride, rounds, tukey_c, sigma_min, buf, line):
 _WINDOW = 48
 """How far (points) a break may move per reweighting round."""
 
+_CENTRAL = 256
+"""Most points of a segment's central part that its starting line is fitted to."""
+
 
 @njit(cache=True, error_model="numpy")
 def segment_fit(y, z, breaks, lines, cuts, counts, n_iter, tukey_c, sigma_min, min_pts, w, buf,
@@ -342,18 +436,24 @@ def segment_fit(y, z, breaks, lines, cuts, counts, n_iter, tukey_c, sigma_min, m
 rms m).
     """
     k_seg = lines.shape[0]
-    for k in range(k_seg):  # start from each segment's central half, away from the breaks
-        q = (breaks[k + 1] - breaks[k]) // 4
-        stride = max(1, (breaks[k + 1] - breaks[k] - 2 * q) // _SCALE_SAMPLES)
-        robust_line(y, z, breaks[k] + q, breaks[k + 1] - q, stride, 2, tukey_c, sigma_min, buf,
+    for k in range(k_seg):  # start from each segment's central half, away from the breaks,
+        # at most its central _CENTRAL points (contiguous: one vectorised pass per round)
+        q = max((breaks[k + 1] - breaks[k]) // 4, (breaks[k + 1] - breaks[k] - _CENTRAL) // 2)
+        robust_line(y, z, breaks[k] + q, breaks[k + 1] - q, 1, 2, tukey_c, sigma_min, buf,
                     lines[k])
     for _ in range(n_iter):
         robust_cuts(y, z, breaks, lines, tukey_c, sigma_min, buf, cuts)
         for k in range(1, k_seg):
             lo = breaks[k - 1]
             hi = breaks[k + 1]
-            _prefix(y, z, lo, hi, cum, lines[k - 1], cuts[k - 1], lines[k], cuts[k], True)
-            j = _best_in_prefix(cum, hi - lo, min_pts, breaks[k] - lo, window, 1)
+            centre = breaks[k] - lo
+            k_lo = max(min_pts, centre - window)
+            k_hi = min(hi - lo - min_pts, centre + window)
+            if k_lo > k_hi:
+                continue
+            _window_prefix(y, z, lo, hi, cum, lines[k - 1], cuts[k - 1], lines[k], cuts[k], k_lo,
+                           k_hi)
+            j = _best_in_prefix(cum, hi - lo, min_pts, centre, window, 1)
             if j >= 0:
                 breaks[k] = lo + j
                 _line_from_prefix(cum, 0, j, lines[k - 1])

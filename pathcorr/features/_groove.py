@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from pathcorr.features._fit import (
@@ -49,8 +50,23 @@ _BENT = 1.25
 between a short backing and a bevel bends the residuals without many beyond the cut-off)."""
 
 
-_CANDIDATES = 32
-"""Point pairs tried for a piece's starting line (:func:`piece_line`)."""
+_CANDIDATES = 12
+"""Point pairs tried for a piece's starting line (:func:`piece_line`)..."""
+
+_CANDIDATE_SAMPLES = 48
+"""... each judged by the median residual of at most this many of the piece's points."""
+
+
+@njit(cache=True, error_model="numpy")
+def _median_sampled(y, z, lo, hi, line, buf):
+    """Median |residual| of at most :data:`_CANDIDATE_SAMPLES` evenly spaced points of
+    ``[lo, hi)`` to ``line``; ``buf[lo:]`` is scratch."""
+    stride = max(1, (hi - lo) // _CANDIDATE_SAMPLES)
+    q = lo
+    for i in range(lo, hi, stride):
+        buf[q] = abs(residual(line, y[i], z[i]))
+        q += 1
+    return select(buf, lo, q, (q - lo) // 2)
 
 
 @njit(cache=True, error_model="numpy")
@@ -73,7 +89,7 @@ def piece_line(y, z, lo, hi, tukey_c, sigma_min, buf, line):
         line[CZ] = z[i]
         line[TY] = dy / norm
         line[TZ] = dz / norm
-        med = _median_abs_residual(y, z, lo, hi, line, buf)
+        med = _median_sampled(y, z, lo, hi, line, buf)
         if med < best:
             best = med
             by, bz, bty, btz = y[i], z[i], dy / norm, dz / norm
@@ -126,11 +142,20 @@ def _robust_split(y, z, lo, hi, line, scale, w, cum):
     with wild points (:data:`_WILD`, residuals to ``line``) weighted 0: one outlier of a few
     mm costs more than a corner, and would take the split. ``w[lo:hi]`` is scratch."""
     n = hi - lo
+    for i in range(lo, hi):  # residuals to cum[5] (scratch until the prefix sums below)
+        cum[5, i - lo] = residual(line, y[i], z[i])
+    five = np.empty(5)
     for i in range(lo, hi):
-        a = max(lo, min(i - 2, hi - 5))
-        r = [residual(line, y[k], z[k]) for k in range(a, min(a + 5, hi))]
-        r.sort()
-        w[i] = 0.0 if abs(residual(line, y[i], z[i]) - r[len(r) // 2]) > _WILD * scale else 1.0
+        a = max(0, min(i - lo - 2, n - 5))
+        q = min(5, n - a)
+        for k in range(q):  # insertion sort of the (up to) five neighbours' residuals
+            v = cum[5, a + k]
+            j = k
+            while j > 0 and five[j - 1] > v:
+                five[j] = five[j - 1]
+                j -= 1
+            five[j] = v
+        w[i] = 0.0 if abs(cum[5, i - lo] - five[q // 2]) > _WILD * scale else 1.0
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0

@@ -31,6 +31,7 @@ from pathcorr.features._fit import (
     CY,
     CZ,
     TY,
+    TZ,
     folded_angle,
     intersect,
     residual,
@@ -51,11 +52,24 @@ base to be chosen without ``base_side``."""
 
 
 _NOISE_RATIO = 3.0
-"""Largest ratio of the two surfaces' robust noise scales. A surface's range noise shows
-normal to it scaled by the cosine of its incidence, at most a factor 1.5 between base and
-wall in view; a scale several times the other's is a third surface (the wall's top or back, a
-wide fillet weld) in the surface's points, whose cut-off then takes the other surface's
-points next to the root too (root 0.12-0.14 mm off, 3 of 8000 generated fillets)."""
+"""Largest ratio of the two surfaces' robust noise scales, each over the sine between its
+line and the ray to its centroid (range noise shows normal to a surface scaled by that
+sine). A ratio several times 1 is a third surface (the wall's top or back, a wide fillet
+weld) among one surface's points, whose cut-off then takes the other surface's points next to
+the root too (root 0.12-0.14 mm off, 3 of 8000 generated fillets)."""
+
+
+@njit(cache=True, error_model="numpy")
+def _range_noise_ratio(ln, cuts, oy, oz):
+    """Ratio (>= 1) of the two lines' cut-offs in range terms: each over the sine between
+    the line and the ray from the emitter ``(oy, oz)`` to its centroid (floored at 0.1)."""
+    scaled = np.empty(2)
+    for k in range(2):
+        ry = ln[k][CY] - oy
+        rz = ln[k][CZ] - oz
+        sine = abs(ry * ln[k][TZ] - rz * ln[k][TY]) / max(math.hypot(ry, rz), 1e-300)
+        scaled[k] = cuts[k] / max(sine, 0.1)
+    return max(scaled[0], scaled[1]) / max(min(scaled[0], scaled[1]), 1e-300)
 
 
 @njit(cache=True, error_model="numpy")
@@ -107,8 +121,9 @@ def extract_fillet(y, z, idx, m, y0, z0, prm, w, buf, cum, breaks, lines, cuts, 
     if code != st.OK:
         return code, detail, rms, total
     ln = lines[:2]
-    if max(cuts[0], cuts[1]) > _NOISE_RATIO * min(cuts[0], cuts[1]):
-        return st.NOISE_MISMATCH, max(cuts[0], cuts[1]) / min(cuts[0], cuts[1]), rms, total
+    ratio = _range_noise_ratio(ln, cuts, -y0, -z0)
+    if ratio > _NOISE_RATIO:
+        return st.NOISE_MISMATCH, ratio, rms, total
     sine = sine_between(ln[0], ln[1])
     if sine < math.sin(prm[P_KIND_A]):
         return st.NO_ANGLE, math.asin(min(sine, 1.0)), rms, total

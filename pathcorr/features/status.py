@@ -90,6 +90,6 @@ def reason(code: int, detail: float, params: Mapping[str, float]) -> str:
         return (f"bevel hidden: {detail * 1e3:.3f} mm lost between a plate top's edge and its bevel"
                 f" > max_bevel_gap {params['max_bevel_gap'] * 1e3:.3f} mm")
     if code == NOISE_MISMATCH:
-        return (f"fit residual too large: one surface's robust noise scale is {detail:.1f} times the"
-                f" other's (> 3): a third surface among its points")
+        return (f"fit residual too large: one surface's robust noise, in range terms, is {detail:.1f}"
+                f" times the other's (> 3): a third surface among its points")
     return f"unknown status {code}"
