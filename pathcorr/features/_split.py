@@ -10,7 +10,8 @@ import math
 from numba import njit
 
 from pathcorr.features import status as st
-from pathcorr.features._fit import best_split, segment_fit
+from pathcorr.features._fit import best_split
+from pathcorr.features._segment import segment_fit
 from pathcorr.features.params import P_MIN_INLIER_FRACTION, P_MIN_SEG, P_N_ITER, P_SIGMA_MIN, P_TUKEY_C
 
 

@@ -27,7 +27,6 @@ from pathcorr.features._fit import (
     intersect,
     residual,
     robust_line,
-    segment_fit,
     select,
     sine_between,
 )
@@ -40,6 +39,7 @@ from pathcorr.features._groove import (
     ray_spacing,
 )
 from pathcorr.features._quality import angle_sigma, crossing_sigma, line_moments, support
+from pathcorr.features._segment import segment_fit
 from pathcorr.features.params import (
     P_KIND_A,
     P_KIND_B,
