@@ -35,8 +35,10 @@ the camera's position in the laser plane, ``(camera_y, 0)`` in the sensor frame.
 distance from the root to the nearest inlier of either line. ``vgroove``: ``min_depth``
 (m) smallest depth of the groove below the plate tops, ``min_angle`` (rad) smallest angle
 between the bevels, ``max_bevel_gap`` (m) largest distance between a plate top's edge point
-and its bevel's first point (more: the bevel may be hidden and the surface next to the top a
-root face or the backing; ``ok=False``).
+and its bevel's first point, or between consecutive points of a bevel, unless at most 3 rays
+were lost there and the distance fits the surfaces' own distance per ray (more: the bevel may
+be hidden and the surface next to the top a root face or the backing, ``ok=False``; or the
+bevel ends there).
 """
 
 from __future__ import annotations

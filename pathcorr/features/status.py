@@ -88,7 +88,8 @@ def reason(code: int, detail: float, params: Mapping[str, float]) -> str:
             return ("bevel hidden: a bevel's line does not meet its plate top at the top's edge (the"
                     " surface next to the top is a root face or the backing)")
         return (f"bevel hidden: {detail * 1e3:.3f} mm lost between a plate top's edge and its bevel"
-                f" > max_bevel_gap {params['max_bevel_gap'] * 1e3:.3f} mm")
+                f" > max_bevel_gap {params['max_bevel_gap'] * 1e3:.3f} mm (over more than 3 rays, or"
+                f" farther than the surfaces' spacing allows)")
     if code == NOISE_MISMATCH:
         return (f"fit residual too large: one surface's robust noise, in range terms, is {detail:.1f}"
                 f" times the other's (> 3): a third surface among its points")
