@@ -106,7 +106,6 @@ def make_archive(root: Path, runs: int, seed: int) -> None:
         if r:
             sensor.truth = draw_truth(cell, sensor.rng, robots=sensor.truth.robots)
         result = measure(station, sensor, f"wo-{r:04d}")
-        del station.runs[:-1]  # the station keeps every run with its profiles; the next needs the last
         run_id = f"run-{r:04d}"
         write_run(archive, RunRecord(
             run_id, START + timedelta(minutes=r), f"wo-{r:04d}", names, result.T_wobj_tcp_reported,

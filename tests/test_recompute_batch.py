@@ -20,6 +20,7 @@ from distributed import Client, LocalCluster
 from estimation import EstimationSettings
 from estimation.marginals import JointBlocks
 from pathcorr.archive import list_runs, open_archive, read_run, read_training
+from pathcorr.archive.batch_results import locate, read_results, write_results
 from pathcorr.archive.results import OUTCOME_ARRAYS, PIPELINE, read_tables
 from pathcorr.cli import RUNS_FAILED, main
 from pathcorr.errors import ArchiveError, PathcorrError
@@ -68,9 +69,12 @@ def clusters():
 
 
 def _results(root: Path, name: str) -> dict:
+    """Each run's result ``name`` (in the batch nodes of a recomputation), None if it has none."""
     archive = open_archive(root)
-    paths = {i.run_id: f"runs/{i.run_id}/results/{name}" for i in list_runs(archive)}
-    return {r: archive.read_node(p) if archive.head(p) else None for r, p in paths.items()}
+    ids = [i.run_id for i in list_runs(archive)]
+    where = locate(archive, name, ids)
+    found = read_results(archive, name, [w for w in where.values() if isinstance(w, str)])
+    return {r: found.get(r) for r in ids}
 
 
 def _timeless(attrs: dict) -> dict:
@@ -257,20 +261,24 @@ def test_rerunning_a_finished_recompute_is_done_and_only_a_different_result_fail
     again = _results(archive, OWN)
     for run_id in written:  # nothing was written over
         assert written[run_id].attrs == again[run_id].attrs
-    # A different result under the same name (here: r2's eq8 moved by 1 nm) is an error, r2's only.
+    # A different result under the same name (here: r2's eq8 moved by 1 nm, in r2's own results/ as a
+    # version before batch results wrote it) is an error, r2's only; r1 and r3, in a batch node, are done.
     from pathcorr.archive import add_result
     from pathcorr.archive.store import Node
 
     old = written["r2"]
-    shutil.rmtree(archive / f"runs/r2/results/{OWN}")
+    shutil.rmtree(archive / f"recomputations/{OWN}/r1")
+    write_results(open_archive(archive, mode="a"), OWN, {"r1": written["r1"], "r3": written["r3"]})
     add_result(open_archive(archive, mode="a"), "r2", OWN,
                Node({**old.arrays, "eq8": old.arrays["eq8"] + 1e-9}, old.attrs))
     assert main(["recompute", str(archive), "--scheduler", address]) == RUNS_FAILED
     out = capsys.readouterr().out
+    path = f"runs/r2/results/{OWN}"
     assert _lines(out)["run r2"] == (
-        f"run r2: failed: archive {archive}: runs/r2/results/{OWN} exists already with a different result "
-        f"(runs/r2/results/{OWN}: array 'eq8' differs); results are never overwritten: recompute under "
-        "other settings or --out")
+        f"run r2: failed: archive {archive}: {path} (the result {OWN} of run r2) exists already with a "
+        f"different result ({path} (run r2): array 'eq8' differs); results are never overwritten: "
+        "recompute under other settings or --out")
+    assert _lines(out)["run r3"] == f"run r3: {IDENTICAL}"
     assert _lines(out)["run r1"] == f"run r1: {IDENTICAL}" and "Traceback" not in out
 
 

@@ -19,6 +19,7 @@ import numpy as np
 import zarr
 
 from pathcorr import __version__
+from pathcorr.archive.batch_results import results_of
 from pathcorr.archive.profiles import PROFILE_ARRAYS, PROFILE_STEP
 from pathcorr.archive.profiles import decode as decode_profiles
 from pathcorr.archive.profiles import encode as encode_profiles
@@ -375,7 +376,8 @@ def write_run(archive: ArchiveStore, run: RunRecord) -> None:
 def _results(archive: ArchiveStore, path: str) -> dict[str, Result]:
     heads = [h for h in archive.heads(f"{path}/results") if h.status != INCOMPLETE]
     nodes = archive.read_nodes([h.path for h in heads])
-    return {h.name: n for h, n in zip(heads, nodes, strict=True)}
+    own = {h.name: n for h, n in zip(heads, nodes, strict=True)}
+    return own | results_of(archive, path.rsplit("/", 1)[1])  # a recomputation's batch results
 
 
 def read_run(archive: ArchiveStore, run_id: str, profiles: bool = True, results: bool = True) -> RunRecord:

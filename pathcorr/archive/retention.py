@@ -125,6 +125,8 @@ def kind_of(key: str) -> str:
         if parts[2] == "results":
             return "run results"
         return "run profiles" if parts[2] in PROFILE_ARRAYS else "run data"
+    if parts[0] == "recomputations" and len(parts) > 2:  # batch results (pathcorr.archive.batch_results)
+        return "run results"
     if parts[0] in ("trainings", "cells") and len(parts) > 2:
         return parts[0]
     return "other"

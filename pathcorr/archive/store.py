@@ -111,6 +111,16 @@ class ArchiveStore:
         """Every child node of ``parent`` (sorted by name), each with its status."""
         return sync(self._heads(parent))
 
+    def entries(self, path: str) -> list[str]:
+        """Names directly under ``path`` (none if it does not exist), unsorted."""
+        return sync(self._entries(path))
+
+    def heads_of(self, parent: str, names: Iterable[str]) -> tuple[Head | None, ...]:
+        """:meth:`head` of each ``parent/name`` of ``names``, read concurrently (in that order)."""
+        async def gather() -> tuple[Head | None, ...]:
+            return tuple(await asyncio.gather(*(self._head(f"{parent}/{n}") for n in names)))
+        return sync(gather())
+
     def read_node(self, path: str, names: Iterable[str] | None = None,
                   skip: Collection[str] = ()) -> Node:
         """The complete node at ``path``: its arrays (all, or ``names``; minus ``skip``), attrs."""

@@ -11,7 +11,8 @@ module-level functions that dask sends to the workers by reference, with a small
    error, previous run and the tables of the ``last_good`` programs;
 2. :func:`write_batch`, on the worker that holds the batch, with the rows the client held:
    compare every run with the archived one and write its new results beside the originals,
-   never over them: the result ``recomputed.<label>`` of the run, or a run of another
+   never over them: the result ``recomputed.<label>`` of the runs, the batch in one node
+   (:func:`write_in_place`, :mod:`pathcorr.archive.batch_results`), or a run of another
    archive (``out``).
 
 A worker keeps what depends only on (archive, cell, training, settings) -- the opened
@@ -45,7 +46,8 @@ from pathcorr.archive import (
     read_training,
     write_run,
 )
-from pathcorr.archive.nodes import NodeExists
+from pathcorr.archive.batch_results import RECOMPUTATIONS, locate, read_results, write_results
+from pathcorr.archive.nodes import COMPLETE, NodeExists
 from pathcorr.archive.records import record_nodes
 from pathcorr.archive.results import OUTCOME_ARRAYS, PIPELINE, PREVIOUS_RUN, outcome_result
 from pathcorr.archive.store import Node
@@ -66,7 +68,7 @@ from pathcorr.recompute.core import (
     recompute_run,
     summarise,
 )
-from pathcorr.recompute.rerun import archived_difference
+from pathcorr.recompute.rerun import archived_difference, node_difference
 from planner.table import CorrectionTable
 
 RUN_ARRAYS = ("features", "ok", "rms", "robot_offset", "eq8")
@@ -249,6 +251,73 @@ IDENTICAL = "already recomputed (identical)"
 """The note of a run whose result was there already, identical (a retried task, a rerun)."""
 
 
+def _attrs(job: Job, training_id: str) -> dict:
+    return {"recompute": {"archive": job.archive, "training_id": training_id, "name": job.name,
+                          **job.settings.as_json()}}
+
+
+def _in_place(job: Job, d: _Done, new: Recomputed, previous: str | None) -> Node:
+    """The result of the run's recomputation beside its original (one run's slice of a batch node)."""
+    return outcome_result(new.estimate, new.tables, eq7=new.corrections.eq7, eq8=new.corrections.eq8,
+                          previous_run=previous, attrs=_attrs(job, d.key[2]), consistency=new.consistency)
+
+
+def _archived(archive: ArchiveStore, name: str,
+              paths: Iterable[str]) -> dict[str, dict[str, Node] | Exception]:
+    """The results archived at ``paths`` (batch nodes: per run; a run's own result node:
+    under ""), or why they cannot be read, per path."""
+    out: dict[str, dict[str, Node] | Exception] = {}
+    for path in sorted(set(paths)):
+        try:
+            out[path] = (read_results(archive, name, [path]) if path.startswith(RECOMPUTATIONS)
+                         else {"": archive.read_node(path)})
+        except ArchiveError as exc:
+            out[path] = exc
+    return out
+
+
+def write_in_place(job: Job, results: Mapping[str, Node]) -> dict[str, str | PathcorrError]:
+    """Write the runs' results (run id -> result) in the archive as batch nodes
+    (:mod:`pathcorr.archive.batch_results`): per run "" if written, :data:`IDENTICAL` if its
+    result of this name was there already and the same (in a batch node, or in a run's own
+    ``results/`` by a version before batch results), else the :class:`ArchiveError` of a
+    different result, or of one that cannot be compared (incomplete, damaged)."""
+    archive, out = _archive(job.archive, writable=True), {}
+    legacy = dict(zip(results, archive.heads_of("runs", [f"{r}/results/{job.name}" for r in results])
+                      if results else (), strict=True))
+    for attempt in range(2):
+        todo = {r: res for r, res in results.items() if r not in out}
+        where = locate(archive, job.name, todo)
+        where |= {r: h.path if h.status == COMPLETE else h for r, h in legacy.items()
+                  if r in todo and h is not None}
+        archived = _archived(archive, job.name, [w for w in where.values() if isinstance(w, str)])
+        for r, w in where.items():
+            path = w if isinstance(w, str) else w.path
+            got = archived.get(path) if isinstance(w, str) else ArchiveError(f"{w.status}: {w.problem}")
+            old = got.get(r, got.get("")) if isinstance(got, dict) else None
+            if old is None:
+                why = got if isinstance(got, Exception) else f"run {r} is not in it"
+                out[r] = ArchiveError(f"{archive.label}: {path} (the result {job.name} of run {r}) exists "
+                                      f"already but cannot be compared with the new result: {why}")
+                continue
+            diff = node_difference(f"{path} (run {r})", old, todo[r])
+            out[r] = IDENTICAL if diff is None else ArchiveError(
+                f"{archive.label}: {path} (the result {job.name} of run {r}) exists already with a "
+                f"different result ({diff}); results are never overwritten: recompute under other "
+                "settings or --out")
+        fresh = {r: res for r, res in todo.items() if r not in where}
+        try:
+            write_results(archive, job.name, fresh)
+        except NodeExists:  # another writer (a retried task) wrote some meanwhile: compare those
+            if attempt == 0:
+                continue
+            raise
+        except PathcorrError as exc:
+            return out | dict.fromkeys(fresh, exc)
+        return out | dict.fromkeys(fresh, "")
+    return out
+
+
 def _write(job: Job, d: _Done, new: Recomputed, previous: str | None) -> str:
     """Write the run's recomputation; "" if written, :data:`IDENTICAL` if the same result was
     there already. A different result under the same name is an :class:`ArchiveError`."""
@@ -293,22 +362,33 @@ def write_batch(job: Job, batch: tuple[tuple[_Done, ...], Timings],
     Returns the run lines, the per-point stats of the batch and its timings.
     """
     start, cpu = time.perf_counter(), time.process_time()
-    lines, stats = [], {}
+    lines, stats, ready = {}, {}, {}
     for d in batch[0]:
         if d.error:
-            lines.append(RunLine(d.run_id, d.error))
+            lines[d.run_id] = RunLine(d.run_id, d.error)
             continue
         previous, held, note = holds[d.run_id]
         new = replace(d.new, tables={**d.new.tables, **held})
-        compared = changes(worker_context(*d.key), d.node.arrays["eq8"], d.old, new)
-        try:
-            already = _write(job, d, new, previous)
-        except PathcorrError as exc:
-            lines.append(RunLine(d.run_id, str(exc)))
+        ready[d.run_id] = (d, new, previous, note)
+    if job.out is None:  # the batch's results in one node (pathcorr.archive.batch_results)
+        done = write_in_place(job, {r: _in_place(job, d, new, previous)
+                                    for r, (d, new, previous, _) in ready.items()})
+    else:
+        done = {}
+        for r, (d, new, previous, _) in ready.items():
+            try:
+                done[r] = _write(job, d, new, previous)
+            except PathcorrError as exc:
+                done[r] = exc
+    for r, (d, new, _, note) in ready.items():
+        if isinstance(done[r], PathcorrError):
+            lines[r] = RunLine(r, str(done[r]))
             continue
+        compared = changes(worker_context(*d.key), d.node.arrays["eq8"], d.old, new)
         for c in compared:
             stats.setdefault((c.part, c.robot, c.names), PointStats(c.part, c.robot, c.names)).add(c)
-        lines.append(RunLine(d.run_id, parts=tuple(summarise(c) for c in compared),
-                             note="; ".join(n for n in (already, note) if n)))
+        lines[r] = RunLine(r, parts=tuple(summarise(c) for c in compared),
+                           note="; ".join(n for n in (done[r], note) if n))
+    lines = [lines[d.run_id] for d in batch[0]]
     return tuple(lines), stats, batch[1] + Timings(write=time.perf_counter() - start,
                                                    cpu=time.process_time() - cpu)
