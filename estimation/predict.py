@@ -22,7 +22,7 @@ from pathcorr.errors import EstimationError
 
 from .marginals import JointBlocks, correction_covariance
 from .model import pose_correction, pose_correction_jacobian
-from .prior import Chain, bridge
+from .prior import Bridge, Chain, bridge
 from .problem import EstimationProblem
 
 
@@ -54,7 +54,16 @@ def predict_corrections(problem: EstimationProblem, chain: Chain, joint: JointBl
     ``theta_lin`` the linearisation point of its covariances.
     """
     feature, arclength, p_wobj = _queries(feature, arclength, p_wobj)
-    br = bridge(problem, chain, feature, arclength)
+    return predict_on(problem, joint, theta, deviations, bridge(problem, chain, feature, arclength),
+                      pose_correction_jacobian(theta_lin, p_wobj), p_wobj)
+
+
+def predict_on(problem: EstimationProblem, joint: JointBlocks, theta: np.ndarray, deviations: np.ndarray,
+               br: Bridge, C: np.ndarray, p_wobj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`predict_corrections` with what depends only on the query points and the
+    problem's geometry given: the bridge ``br`` (:func:`estimation.prior.bridge`) and the pose
+    Jacobian ``C`` (Q, 6, 6) at the covariances' linearisation point (what a caller that
+    predicts at the same points for many runs keeps: :mod:`planner.prediction`)."""
     left, right = np.maximum(br.left, 0), np.maximum(br.right, 0)
     k_l, k_r = br.k_left[:, None], br.k_right[:, None]
     mean_d = k_l * deviations[left] + k_r * deviations[right]
@@ -63,6 +72,5 @@ def predict_corrections(problem: EstimationProblem, chain: Chain, joint: JointBl
              + cross_lr + np.swapaxes(cross_lr, 1, 2)
              + br.q[:, None, None] * np.diag(problem.deviation_sigma**2))
     cov_dT = k_l[:, :, None] * joint.dT[left] + k_r[:, :, None] * joint.dT[right]
-    C = pose_correction_jacobian(theta_lin, p_wobj)
     cov = correction_covariance(C, joint.T, cov_dT, cov_d)
     return pose_correction(theta, p_wobj) + mean_d, cov

@@ -35,6 +35,7 @@ from pathcorr.geometry import inverse, rotate_correction, skew
 from .feasibility import Feasibility
 from .hold import HoldCheck, between_bodies
 from .limits import LimitsProblem, binding, limit_metric
+from .prediction import PredictionCache
 from .safety import MOVED, apply_on_reject, judge, rows
 from .segment_qp import SegmentSolvers
 from .table import CorrectionTable
@@ -97,6 +98,9 @@ class ProgramPlan:
     limits: LimitsProblem
     feasibility: Feasibility
     between: np.ndarray | None = None
+    prediction: PredictionCache | None = None
+    """The prediction at the points without a named correction point, what does not change
+    between runs kept (:mod:`planner.prediction`); None: ask the estimate."""
 
     def hold_check(self) -> HoldCheck:
         """What a row held under ``on_reject = "last_good"`` is checked against."""
@@ -145,19 +149,21 @@ def _program_plan(cell: Cell, program: ApplicationProgram, solvers: SegmentSolve
                 else robot.accuracy.absolute) / np.sqrt(3.0)
     T_frame_wobj = T_base_wobj if robot.frame == "base" else np.eye(4)
     distance = np.linalg.norm(np.diff(T_wobj_tcp[:, :3, 3], axis=0), axis=1)
+    features = np.array([cell.workobject.feature_index(p.feature) for p in points], dtype=np.int64)
+    arclength = np.array([p.at for p in points], dtype=float)
     feasibility = Feasibility(build_robot(robot), T_base_wobj @ T_wobj_tcp, robot.T_flange_tcp,
                               robot.home, R_frame_wobj @ T_base_wobj[:3, :3].T, robot.limits,
                               tuple(p.name for p in points))
     return ProgramPlan(
         program=program, robot=robot, R_frame_wobj=R_frame_wobj,
         T_frame_tcp=T_frame_wobj @ T_wobj_tcp,
-        feature=np.array([cell.workobject.feature_index(p.feature) for p in points]),
-        arclength=np.array([p.at for p in points]), p_feature=p_feature,
+        feature=features, arclength=arclength, p_feature=p_feature,
         correction_point=cp_index, lever=lever,
         relies_on=np.array([_relies_on(cell, p, k) for p, k in zip(points, cp_index, strict=True)]),
         names=tuple(p.name for p in points), accuracy=float(accuracy),
         limits=LimitsProblem(robot.limits, distance, solvers), feasibility=feasibility,
-        between=between_bodies(cell.workobject, points, R_frame_wobj))
+        between=between_bodies(cell.workobject, points, R_frame_wobj),
+        prediction=PredictionCache(features[cp_index < 0], arclength[cp_index < 0], p_feature[cp_index < 0]))
 
 
 def plan_cell(cell: Cell, backend: str = "cvxpy",
@@ -181,8 +187,9 @@ def point_estimates(plan: ProgramPlan, estimate: RunEstimate) -> tuple[np.ndarra
     mean, cov = np.empty((n, 6)), np.empty((n, 6, 6))
     named = plan.correction_point >= 0
     if np.any(~named):
-        mean[~named], cov[~named] = estimate.predict(plan.feature[~named], plan.arclength[~named],
-                                                     plan.p_feature[~named])
+        mean[~named], cov[~named] = (
+            plan.prediction.predict(estimate) if plan.prediction is not None
+            else estimate.predict(plan.feature[~named], plan.arclength[~named], plan.p_feature[~named]))
     mean[named] = np.asarray(estimate.corrections)[plan.correction_point[named]]
     cov[named] = np.asarray(estimate.cov)[plan.correction_point[named]]
     R = np.zeros((6, 6))

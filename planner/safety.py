@@ -56,8 +56,9 @@ def judge(c: np.ndarray, x: np.ndarray, sigma: np.ndarray, finite: np.ndarray,
     off = x - c
     off_t, off_r = np.linalg.norm(off[:, :3], axis=1), np.linalg.norm(off[:, 3:], axis=1)
     moved = np.abs(off).max(axis=1) > MOVED
-    labels = [label if m or f else "" for label, m, f in zip(labels, moved, failed, strict=True)]
-    rotational = np.array([label == "rotation" for label in labels], dtype=bool)
+    label = np.array(labels, dtype=object).reshape(-1)
+    label[~(moved | failed)] = ""
+    rotational = label == "rotation"
     amount = np.where(moved, np.where(rotational, off_r, off_t), 0.0)
     status = np.where(moved, "clipped", np.where(predicted, "predicted", "ok")).astype(object)
     over = np.maximum.reduce([np.linalg.norm(x[:, :3], axis=1) - limits.translation,
@@ -68,7 +69,8 @@ def judge(c: np.ndarray, x: np.ndarray, sigma: np.ndarray, finite: np.ndarray,
     status[~finite] = "unavailable"
     untouched = ~finite | (sigma > tolerance)  # took no part in the limits
     amount[untouched] = 0.0
-    labels = ["" if u else label for label, u in zip(labels, untouched, strict=True)]
+    label[untouched] = ""
+    labels = label.tolist()
     # The rate limit between applied neighbours (a rejected point breaks the path).
     steep = np.linalg.norm(np.diff(x[:, :3], axis=0), axis=1) - rate_bound > VERIFY
     for i in np.flatnonzero(steep):
@@ -84,9 +86,7 @@ def rows(names: tuple[str, ...], status: np.ndarray, x: np.ndarray, sigma: np.nd
     applied = np.isin(status, APPLIED)
     x = np.where(applied[:, None], x, 0.0)
     sigma = np.where(applied | (status == "flagged"), sigma, 0.0)
-    return [CorrectionRow(name, i, s, xi, si, label, a)
-            for i, (name, s, xi, si, label, a) in enumerate(zip(
-                names, status.tolist(), x, sigma.tolist(), labels, amount.tolist(), strict=True))]
+    return CorrectionRow.many(names, status.tolist(), x, sigma.tolist(), labels, amount.tolist())
 
 
 def apply_on_reject(rows: list[CorrectionRow], on_reject: str,
@@ -104,7 +104,8 @@ def apply_on_reject(rows: list[CorrectionRow], on_reject: str,
             raise PlanningError("on_reject 'last_good' needs the hold check (planner.hold.HoldCheck)")
         return hold_rows(list(rows), last, check)
     out = list(rows)
-    for i, row in enumerate(rows):
-        if on_reject == "stop" and row.status == "flagged":
-            out[i] = replace(row, status="rejected", sigma=0.0)
+    if on_reject == "stop":
+        for i, row in enumerate(rows):
+            if row.status == "flagged":
+                out[i] = replace(row, status="rejected", sigma=0.0)
     return out

@@ -78,6 +78,28 @@ class CorrectionRow:
         c.flags.writeable = False
         object.__setattr__(self, "correction", c)
 
+    @classmethod
+    def many(cls, names: tuple[str, ...], status: list[str], correction: np.ndarray, sigma: list[float],
+             limit: list[str], clipped_by: list[float]) -> list[CorrectionRow]:
+        """Rows 0..n-1 of a table at once: the checks of one row, made for all together (the
+        same errors), and the corrections (n, 6) as read-only views of one copy."""
+        c = np.array(correction, dtype=float).reshape(-1, 6)
+        n = len(names)
+        if not (len(status) == len(sigma) == len(limit) == len(clipped_by) == c.shape[0] == n):
+            raise PlanningError(f"rows: {n} names for {len(status)} statuses, {c.shape[0]} corrections")
+        bad = (set(status) - _STATUS_SET, set(limit) - _LIMIT_SET, not np.all(np.isfinite(c)))
+        if any(bad):  # the first bad row says what is wrong, as one row alone would
+            for i in range(n):
+                cls(names[i], i, status[i], c[i], sigma[i], limit[i], clipped_by[i])
+        c.flags.writeable = False
+        new, set_ = object.__new__, object.__setattr__
+        out = [new(cls) for _ in range(n)]
+        for i, (row, name, st, ci, si, li, a) in enumerate(zip(out, names, status, c, sigma, limit,
+                                                                clipped_by, strict=True)):
+            set_(row, "__dict__", {"name": name, "index": i, "status": st, "correction": ci, "sigma": si,
+                                   "limit": li, "clipped_by": a, "held": False})
+        return out
+
     def _key(self) -> tuple:
         return (self.name, self.index, self.status, self.correction.tobytes(), self.sigma, self.limit,
                 self.clipped_by, self.held)
