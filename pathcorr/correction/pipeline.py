@@ -172,6 +172,31 @@ PRIOR_FLOOR = 1e-6
 """Smallest prior 1-sigma (m or rad) handed to the estimation: a zero tolerance means 'known'."""
 
 
+_GEOMETRY: dict[int, tuple[Cell, tuple[np.ndarray, ...]]] = {}
+"""Per cell (by identity; at most a few): what :func:`estimation_problem` takes from the cell alone."""
+
+
+def _problem_geometry(cell: Cell) -> tuple[np.ndarray, ...]:
+    """The correction points' ``p_wobj`` (N, 3), feature indices (N,), arclengths (N,) and
+    trained DOFs (N, 6) bool of ``cell``, read-only, built once per cell (runs after runs)."""
+    kept = _GEOMETRY.get(id(cell))
+    if kept is not None and kept[0] is cell:
+        return kept[1]
+    points, wobj = cell.measurement.points, cell.workobject
+    mask = np.zeros((len(points), 6), dtype=bool)
+    for i, p in enumerate(points):
+        mask[i, dof_indices(p.dofs)] = True
+    arrays = (np.array([p.T_wobj_feature[:3, 3] for p in points]),
+              np.array([wobj.feature_index(p.feature) for p in points]),
+              np.array([p.at for p in points]), mask)
+    for a in arrays:
+        a.flags.writeable = False
+    if len(_GEOMETRY) >= 8:
+        _GEOMETRY.pop(next(iter(_GEOMETRY)))
+    _GEOMETRY[id(cell)] = (cell, arrays)
+    return arrays
+
+
 def estimation_problem(cell: Cell, corrections: PointCorrections, cov: np.ndarray) -> EstimationProblem:
     """The joint estimation's input from one run's per-point corrections (training frames).
 
@@ -180,20 +205,15 @@ def estimation_problem(cell: Cell, corrections: PointCorrections, cov: np.ndarra
     ill-conditioned DOFs (``corrections.observed`` False) none either: they enter like
     untrained ones (``dof_mask`` False), so the prior and the neighbours decide them.
     """
-    points = cell.measurement.points
     wobj = cell.workobject
+    p_wobj, feature, arclength, mask = _problem_geometry(cell)
     dx = corrections.eq8
     valid = np.all(np.isfinite(dx), axis=1)
-    mask = np.zeros((len(points), 6), dtype=bool)
-    for i, p in enumerate(points):
-        mask[i, dof_indices(p.dofs)] = True
     if corrections.observed is not None:
-        mask &= corrections.observed
+        mask = mask & corrections.observed
         valid &= mask.any(axis=1)
     return EstimationProblem(
-        p_wobj=np.array([p.T_wobj_feature[:3, 3] for p in points]),
-        feature=np.array([wobj.feature_index(p.feature) for p in points]),
-        arclength=np.array([p.at for p in points]),
+        p_wobj=p_wobj, feature=feature, arclength=arclength,
         dof_mask=mask,
         dx=np.where(valid[:, None] & mask, dx, 0.0),
         valid=valid,

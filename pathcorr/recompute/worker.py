@@ -256,10 +256,10 @@ def _attrs(job: Job, training_id: str) -> dict:
                           **job.settings.as_json()}}
 
 
-def _in_place(job: Job, d: _Done, new: Recomputed, previous: str | None) -> Node:
-    """The result of the run's recomputation beside its original (one run's slice of a batch node)."""
+def in_place_result(job: Job, training_id: str, new: Recomputed, previous: str | None) -> Node:
+    """The result of a run's recomputation beside its original (one run's slice of a batch node)."""
     return outcome_result(new.estimate, new.tables, eq7=new.corrections.eq7, eq8=new.corrections.eq8,
-                          previous_run=previous, attrs=_attrs(job, d.key[2]), consistency=new.consistency)
+                          previous_run=previous, attrs=_attrs(job, training_id), consistency=new.consistency)
 
 
 def _archived(archive: ArchiveStore, name: str,
@@ -371,7 +371,7 @@ def write_batch(job: Job, batch: tuple[tuple[_Done, ...], Timings],
         new = replace(d.new, tables={**d.new.tables, **held})
         ready[d.run_id] = (d, new, previous, note)
     if job.out is None:  # the batch's results in one node (pathcorr.archive.batch_results)
-        done = write_in_place(job, {r: _in_place(job, d, new, previous)
+        done = write_in_place(job, {r: in_place_result(job, d.key[2], new, previous)
                                     for r, (d, new, previous, _) in ready.items()})
     else:
         done = {}
