@@ -59,6 +59,7 @@ from pathcorr.archive import (
     write_run,
     write_training,
 )
+from pathcorr.archive.batch_results import locate, read_results
 from pathcorr.archive.results import PIPELINE, outcome_result
 from pathcorr.cell.loader import default_cell_path, load_cell
 from pathcorr.correction.pipeline import Features
@@ -172,7 +173,7 @@ NATIVE_RUNS = 100
 
 def different_results(a: Path, b: Path, run_ids: list[str], name: str, batch: int = 50) -> list[str]:
     """Runs whose result ``name`` differs between archives ``a`` and ``b`` (any array, or an
-    attribute other than the solve times and the archive's path)."""
+    attribute other than the solve times and the archive's path; a run without it raises)."""
     def comparable(attrs: dict) -> dict:
         out = {k: v for k, v in attrs.items() if k not in ("estimate", "tables", "recompute")}
         out["estimate"] = {k: v for k, v in attrs["estimate"].items() if k != "solve_time"}
@@ -180,11 +181,14 @@ def different_results(a: Path, b: Path, run_ids: list[str], name: str, batch: in
         out["recompute"] = {k: v for k, v in attrs["recompute"].items() if k != "archive"}
         return out
 
-    x, y, differ = open_archive(a), open_archive(b), []
+    def results(archive: object) -> dict:
+        where = locate(archive, name, run_ids)
+        return read_results(archive, name, [w for w in where.values() if isinstance(w, str)])
+
+    x, y, differ = results(open_archive(a)), results(open_archive(b)), []
     for i in range(0, len(run_ids), batch):
         ids = run_ids[i:i + batch]
-        paths = [f"runs/{r}/results/{name}" for r in ids]
-        for r, u, v in zip(ids, x.read_nodes(paths), y.read_nodes(paths), strict=True):
+        for r, u, v in zip(ids, (x[r] for r in ids), (y[r] for r in ids), strict=True):
             same = u.arrays.keys() == v.arrays.keys() and all(
                 np.array_equal(u.arrays[k], v.arrays[k], equal_nan=True) for k in u.arrays)
             if not (same and comparable(dict(u.attrs)) == comparable(dict(v.attrs))):

@@ -9,7 +9,9 @@ the batch read, then per run the steps of :func:`pathcorr.recompute.core.recompu
 one by one, the comparison, the result and the write of the batch's results in place),
 into a hard-linked copy of the archive (deleted afterwards). Printed: per stage the median
 over the batches of the ms per run, with the 10th-90th percentile, and its share; the
-load average. The shares hold under load (every stage slows alike); the ms do not.
+load average. The shares hold under load (every stage slows alike); the ms do not. Baseline
+of the same run: the same results written one node per run (``add_result``), as before
+batch results, under another name.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from estimation.shared import estimate_shared
-from pathcorr.archive import list_runs, open_archive
+from pathcorr.archive import add_result, list_runs, open_archive
 from pathcorr.archive.results import OUTCOME_ARRAYS, PIPELINE
 from pathcorr.correction.pipeline import Features, checked, estimation_problem, point_corrections
 from pathcorr.recompute.core import Recomputed, RecomputeSettings, changes, recompute_run, result_name
@@ -44,6 +46,8 @@ from planner.distribute import distribute
 
 STAGES = ("read", "eq. 7/8", "estimation problem", "prior + shared lookup", "estimate (shared)",
           "consistency check", "planner (3 programs)", "compare", "result node", "write")
+BASELINE = "baseline: write one node per run"
+"""Not a stage: the same results written as before batch results (``add_result``, one node per run)."""
 
 
 def profile_batch(job: Job, run_ids: tuple[str, ...], t: dict[str, float]) -> None:
@@ -85,6 +89,11 @@ def profile_batch(job: Job, run_ids: tuple[str, ...], t: dict[str, float]) -> No
     start = time.perf_counter()
     write_in_place(job, results)
     t["write"] += time.perf_counter() - start
+    start = time.perf_counter()  # the baseline: one node per run, as before batch results
+    target = open_archive(job.archive, mode="a")
+    for run_id, result in results.items():
+        add_result(target, run_id, f"{job.name}.single", result)
+    t[BASELINE] += time.perf_counter() - start
 
 
 def main() -> None:
@@ -116,17 +125,21 @@ def main() -> None:
                                                                tuple(node.attrs["reason"]), a["rms"]),
                             a["robot_offset"])
         assert np.array_equal(ref.estimate.corrections, warm[0][0].new.estimate.corrections)
-        per_batch = {s: [] for s in STAGES}
+        per_batch = {s: [] for s in (*STAGES, BASELINE)}
         before = os.getloadavg()
         for b in batches:
-            t = dict.fromkeys(STAGES, 0.0)
+            t = dict.fromkeys((*STAGES, BASELINE), 0.0)
             profile_batch(job, b, t)
-            for s in STAGES:
+            for s in per_batch:
                 per_batch[s].append(1e3 * t[s] / len(b))
-        total = sum(np.median(v) for v in per_batch.values())
+        total = sum(np.median(per_batch[s]) for s in STAGES)
         rows = [[s, f"{np.median(v):.2f}", f"{np.percentile(v, 10):.2f}-{np.percentile(v, 90):.2f}",
-                 f"{100 * np.median(v) / total:.0f}"] for s, v in per_batch.items()]
+                 f"{100 * np.median(v) / total:.0f}"] for s, v in per_batch.items() if s != BASELINE]
         rows.append(["sum of medians", f"{total:.2f}", "", "100"])
+        single = per_batch[BASELINE]
+        rows.append([BASELINE, f"{np.median(single):.2f}",
+                     f"{np.percentile(single, 10):.2f}-{np.percentile(single, 90):.2f}",
+                     f"{np.median(single) / np.median(per_batch['write']):.1f}x the batch write"])
         print(f"{8 * len(batches)} runs of 200 points in {len(batches)} batches of 8, one process; "
               f"load {'/'.join(f'{x:.2f}' for x in before)} -> "
               f"{'/'.join(f'{x:.2f}' for x in os.getloadavg())}\n")
