@@ -8,6 +8,7 @@ killed writer's node never read as data, a corrupt chunk named).
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -107,3 +108,19 @@ def test_a_killed_writers_node_is_never_data_and_a_corrupt_chunk_is_named(tmp_pa
         read_run(open_archive(root), "r2", profiles=False)
     shutil.rmtree(root / RECOMPUTATIONS / NAME / "r1")
     assert locate(open_archive(root), NAME, ["r1", "r2"]) == {}
+
+
+def test_a_killed_writers_temporary_files_in_a_batch_node_are_swept(tmp_path):
+    root = _archive(tmp_path)
+    write_results(open_archive(root, mode="a"), NAME, {"r1": _result(1)})
+    node = root / RECOMPUTATIONS / NAME / "r2"  # a writer killed mid-array: claim and a temporary file
+    (node / "eq8" / "c").mkdir(parents=True)
+    (node / "zarr.json").write_text(json.dumps({"zarr_format": 3, "node_type": "group",
+                                                "attributes": {"runs": ["r2"], "pathcorr_writer": "x"}}))
+    old = node / "eq8" / "c" / "0.partial"
+    old.write_bytes(b"half")
+    os.utime(old, (1.0, 1.0))
+    open_archive(root, mode="a")  # a writer opens the archive: it sweeps
+    assert not old.exists()
+    _INDEX.clear()
+    assert locate(open_archive(root), NAME, ["r1", "r2"])["r2"].status == INCOMPLETE
