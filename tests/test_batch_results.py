@@ -26,6 +26,7 @@ from pathcorr.archive.batch_results import (
     write_results,
 )
 from pathcorr.archive.nodes import INCOMPLETE, Node, NodeExists
+from pathcorr.archive.packing import PACK
 from pathcorr.errors import ArchiveError
 
 NAME = "recomputed.own.0123abcd"
@@ -100,11 +101,11 @@ def test_a_killed_writers_node_is_never_data_and_a_corrupt_chunk_is_named(tmp_pa
     fresh = open_archive(root)
     where = locate(fresh, NAME, ["r1", "r2", "r3"])
     assert where["r3"].status == INCOMPLETE and NAME not in read_run(fresh, "r3", profiles=False).results
-    chunk = next((root / RECOMPUTATIONS / NAME / "r1" / "eq8" / "c").rglob("*"))
-    if chunk.is_dir():
-        chunk = next(p for p in chunk.rglob("*") if p.is_file())
+    # the batch node's small arrays are packed in one array (archive format 3, packing.py)
+    chunk = next(p for p in (root / RECOMPUTATIONS / NAME / "r1" / PACK / "c").rglob("*") if p.is_file())
     chunk.write_bytes(chunk.read_bytes()[:-8] + b"\0" * 8)
-    with pytest.raises(ArchiveError, match=f"{RECOMPUTATIONS}/{NAME}/r1: array 'eq8' is corrupt"):
+    named = f"{RECOMPUTATIONS}/{NAME}/r1: the pack '{PACK}' holding arrays 'eq8', .* is (corrupt|unreadable)"
+    with pytest.raises(ArchiveError, match=named):
         read_run(open_archive(root), "r2", profiles=False)
     shutil.rmtree(root / RECOMPUTATIONS / NAME / "r1")
     assert locate(open_archive(root), NAME, ["r1", "r2"]) == {}
