@@ -49,6 +49,11 @@ EXAMPLES: dict[str, tuple[int, m.Message]] = {
                             m.RunState.READY)),
     "out-of-order": (11, m.ErrorReply(ErrorCode.OUT_OF_ORDER, m.MsgType.MEASURE_POINT,
                                       "MEASURE_POINT is not legal in state READY")),
+    # pre-locating (docs/protocol.md, after the worked session)
+    "location-request": (12, m.LocationRequest("WBX-000123/locate")),
+    "location": (12, m.Location("WBX-000123/locate", 6, m.LocationStatus.OK,
+                                (2.5, -1.25, 0.75, 0.0625, -0.03125, 0.125),
+                                (0.25, 0.1875, 0.125, 0.015625, 0.015625, 0.0078125), "")),
     # the line session (docs/protocol.md, "Lines")
     "select-station": (2, m.Select("respot", "weld")),
     "refind-begin": (3, lm.RefindBegin("respot", "WBX-000123")),
@@ -121,7 +126,7 @@ def test_doc_rejected_example_gives_its_error(name):
 
 
 @pytest.mark.parametrize("enum", [m.MsgType, ErrorCode, m.SessionState, m.TrainStatus,
-                                  m.RunState, m.CorrectionStatus, lm.RefindStatus])
+                                  m.RunState, m.CorrectionStatus, m.LocationStatus, lm.RefindStatus])
 def test_doc_enum_table_matches_code(enum):
     rows = _table(f"enum: {enum.__name__}")
     assert [(int(r[0], 0), r[1]) for r in rows] == [(e.value, e.name) for e in enum]

@@ -166,7 +166,7 @@ def serve(args: argparse.Namespace) -> int:
     from pathcorr.cell.loader import load_cell
     from pathcorr.correction.station import Station
     from pathcorr.interface.server import run_server
-    from pathcorr.simulation.sensor_source import SimulatedSensor
+    from pathcorr.simulation.located_sensor import LocatingSensor
 
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -188,7 +188,7 @@ def serve(args: argparse.Namespace) -> int:
                                   Path(cell.source).read_text(encoding="utf-8"),
                                   prune_after=timedelta(days=days) if days > 0 else None)
         print(f"pathcorr serve: archiving trainings and runs in {archive}", flush=True)
-    station = Station(cell, SimulatedSensor(cell, args.seed), on_run=recorder and recorder.record,
+    station = Station(cell, LocatingSensor(cell, args.seed), on_run=recorder and recorder.record,
                       first_run_id=recorder.next_run_id if recorder else 1,
                       archived_run=recorder and recorder.find_run)
     return run_server(station, iface, args.host or iface.host, iface.port if args.port is None else args.port,
@@ -216,7 +216,8 @@ def robot_sim(args: argparse.Namespace) -> int:
             TcpLink(args.host or iface.host, iface.port if args.port is None else args.port))
     with Client(link) as client:
         if args.robot == cell.sensor.robot:
-            report = measurement_robot(client, cell, args.workobject or "WO-0001", wait=args.wait or 60.0)
+            report = measurement_robot(client, cell, args.workobject or "WO-0001", wait=args.wait or 60.0,
+                                       located=args.located)
         else:
             truth = SimulatedSensor(cell, args.seed).truth
             report = application_robot(client, cell, args.robot, truth, args.workobject, wait=args.wait)

@@ -199,6 +199,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--wait", type=_seconds, default=0.0, metavar="S",
                      help="wait up to S s for a finished run (measurement robot: 60 s)")
     sim.add_argument("--json", default=None, metavar="FILE", help="also write the report as JSON")
+    sim.add_argument("--located", action="store_true",
+                     help="measurement robot: measure WO/locate first, fetch its LOCATION, shift the "
+                          "measurement program's frame by it and measure WO there (docs/cells.md)")
     sim.set_defaults(func=commands.robot_sim)
     plan = sub.add_parser("plan", help="plan a cell: correction points").add_subparsers(
         dest="action", required=True, metavar="ACTION"

@@ -234,6 +234,10 @@ class Client:
                     point: str = "") -> m.Corrections:
         return self.request(m.CorrectionsRequest(robot, program, workobject, point_no, point))
 
+    def location(self, workobject: str = "") -> m.Location:
+        """LOCATION of the run of ``workobject`` ("" = the latest run)."""
+        return self.request(m.LocationRequest(workobject))
+
     # ------------------------------------------------------------ the line's requests
     def refind_begin(self, station: str, workobject: str) -> m.Ack:
         return self.request(lm.RefindBegin(station, workobject))

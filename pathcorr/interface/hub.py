@@ -286,6 +286,9 @@ class Hub:
                      workobject, len(run.measured), len(self.point_names))
             return
         run_id = self.station.run_begin(workobject)
+        follow = getattr(self.station.sensor, "run_begin", None)
+        if follow is not None:  # a sensor that wants to know the run (the simulator's world)
+            follow(workobject, self.station)
         if run is not None:
             log.warning("%s: run %d of %r dropped for a run of %r", session.peer, run.run_id,
                         run.workobject, workobject)
@@ -350,7 +353,9 @@ class Hub:
                          f"program {program} is {owner}'s; {robot} has: {', '.join(own)}")
         return self._programs[program]
 
-    def _finished_run(self, workobject: str):
+    def finished_run(self, workobject: str):
+        """The finished run of ``workobject`` ("" = the latest): BUSY while computing, NO_RUN
+        if it failed or there is none (CORRECTIONS_REQUEST and LOCATION_REQUEST)."""
         run_id, latest_wobj, state = self.latest
         if not workobject or workobject == latest_wobj:
             if state == m.RunState.COMPUTING:
@@ -371,7 +376,7 @@ class Hub:
         if req.point_no or req.point:
             index = resolve_point(req.point_no, req.point, [p.name for p in program.points],
                                   f"program {program.name}")
-        run = self._finished_run(req.workobject)
+        run = self.finished_run(req.workobject)
         table = run.tables.get(program.name)
         if table is None:
             raise refuse(ErrorCode.NO_RUN, f"run {run.run_id} has no corrections for program {program.name}")

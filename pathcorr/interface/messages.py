@@ -46,6 +46,7 @@ class MsgType(IntEnum):
     MEASURE_POINT = 0x21
     RUN_END = 0x22
     CORRECTIONS_REQUEST = 0x30
+    LOCATION_REQUEST = 0x31
     REFIND_BEGIN = 0x40
     REFIND = 0x41
     REFIND_END = 0x42
@@ -55,6 +56,7 @@ class MsgType(IntEnum):
     STATUS = 0x83
     TRAIN_RESULT = 0x92
     CORRECTIONS = 0xB0
+    LOCATION = 0xB1
     STATION = 0xC3
     ERROR = 0xFF
 
@@ -286,6 +288,44 @@ class Corrections:
     rows: tuple[CorrectionRow, ...] = wire(Rows(CorrectionRow))
 
 
+class LocationStatus(IntEnum):
+    """Whether a run's work-object pose correction (LOCATION) may be used to shift a program."""
+
+    OK = 0
+    FLAGGED = 1
+    """The run's residuals do not fit the noise model (its consistency check): the values are
+    the estimate, their sigmas may be too small."""
+    UNUSABLE = 2
+    """No usable pose correction (the run was refused, or its estimate is not finite): values 0."""
+
+
+@dataclass(frozen=True)
+class LocationRequest:
+    """Request: a run's work-object pose correction, as a program frame shift. Reply LOCATION."""
+
+    TYPE: ClassVar[MsgType] = MsgType.LOCATION_REQUEST
+    workobject: str = wire(NAME)
+    """Work-object id of the run ("" = the latest run)."""
+
+
+@dataclass(frozen=True)
+class Location:
+    """Reply to LOCATION_REQUEST: the run's work-object pose correction ``T`` (a nominal point
+    ``p`` of the work object is at ``T p``), the frame shift a robot applies to its program."""
+
+    TYPE: ClassVar[MsgType] = MsgType.LOCATION
+    workobject: str = wire(NAME)
+    run_id: int = wire(U32)
+    status: LocationStatus = wire(Enum(LocationStatus))
+    shift_mm_deg: tuple[float, ...] = wire(VEC6)
+    """``dX, dY, dZ, dRX, dRY, dRZ`` in work-object axes, the rotation vector about the
+    work-object origin: ``p' = Rot(r) p + d``, ``R' = Rot(r) R`` (zeros when UNUSABLE)."""
+    sigma_mm_deg: tuple[float, ...] = wire(VEC6)
+    """1-sigma of each of the six (zeros when UNUSABLE)."""
+    reason: str = wire(TEXT)
+    """Why it is FLAGGED or UNUSABLE ("" = OK)."""
+
+
 @dataclass(frozen=True)
 class ErrorReply:
     """Reply: the request failed (or a frame was rejected); the state is unchanged."""
@@ -299,7 +339,7 @@ class ErrorReply:
 
 Message = (Hello | HelloReply | Select | StatusRequest | Status | Abort | Ack | TrainBegin
            | MeasureAt | TrainEnd | TrainResult | RunBegin | MeasurePoint | RunEnd
-           | CorrectionsRequest | Corrections | ErrorReply)
+           | CorrectionsRequest | Corrections | LocationRequest | Location | ErrorReply)
 
 MESSAGES: Mapping[MsgType, type] = {cls.TYPE: cls for cls in Message.__args__}
 """Every message class of a station server by its type byte (the line's, which a station server
@@ -317,6 +357,7 @@ REPLY_TO: Mapping[MsgType, MsgType] = {
     MsgType.MEASURE_POINT: MsgType.ACK,
     MsgType.RUN_END: MsgType.ACK,
     MsgType.CORRECTIONS_REQUEST: MsgType.CORRECTIONS,
+    MsgType.LOCATION_REQUEST: MsgType.LOCATION,
     MsgType.REFIND_BEGIN: MsgType.ACK,
     MsgType.REFIND: MsgType.ACK,
     MsgType.REFIND_END: MsgType.ACK,
@@ -337,6 +378,7 @@ TRANSITIONS: Mapping[tuple[SessionState, MsgType], SessionState] = {
     (_S.MEASURING, MsgType.MEASURE_POINT): _S.MEASURING,
     (_S.MEASURING, MsgType.RUN_END): _S.READY,
     (_S.READY, MsgType.CORRECTIONS_REQUEST): _S.READY,
+    (_S.READY, MsgType.LOCATION_REQUEST): _S.READY,
     (_S.READY, MsgType.REFIND_BEGIN): _S.REFINDING,
     (_S.REFINDING, MsgType.REFIND): _S.REFINDING,
     (_S.REFINDING, MsgType.REFIND_END): _S.READY,

@@ -19,6 +19,7 @@ from pathcorr.interface import messages as m
 from pathcorr.interface.codec import Frame, FrameDecoder, encode, error_reply
 from pathcorr.interface.errors import DecodeError, ErrorCode
 from pathcorr.interface.hub import MEASURE_PROGRAM, SERVER_NAME, Hub, refusal, refuse, resolve_point
+from pathcorr.interface.location import location_reply
 from pathcorr.kinematics.configuration import WIRE_FORM, Configuration
 
 log = logging.getLogger(__name__)
@@ -167,6 +168,9 @@ class Session:
     def _corrections(self, msg: m.CorrectionsRequest) -> m.Corrections:
         return self.hub.corrections(msg)
 
+    def _location(self, msg: m.LocationRequest) -> m.Location:
+        return location_reply(self.hub, msg)
+
 
 _HANDLERS: dict[m.MsgType, Callable[[Session, m.Message], m.Message]] = {
     m.MsgType.HELLO: Session._hello,
@@ -180,6 +184,7 @@ _HANDLERS: dict[m.MsgType, Callable[[Session, m.Message], m.Message]] = {
     m.MsgType.MEASURE_POINT: Session._measure_point,
     m.MsgType.RUN_END: Session._run_end,
     m.MsgType.CORRECTIONS_REQUEST: Session._corrections,
+    m.MsgType.LOCATION_REQUEST: Session._location,
 }
 Session.handlers = _HANDLERS
 

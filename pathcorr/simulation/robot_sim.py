@@ -35,6 +35,8 @@ from pathcorr.interface import messages as m
 from pathcorr.interface.client import Client, RequestFailed
 from pathcorr.interface.codec import BUSY_RETRY_S
 from pathcorr.interface.errors import ErrorCode
+from pathcorr.interface.location import shift_pose, usable
+from pathcorr.simulation.located_sensor import LOCATE_SUFFIX, shifted_plan
 from pathcorr.simulation.runs import plan_measurement, run_truth
 from pathcorr.simulation.truth import Truth
 from pathcorr.stats import rms
@@ -116,13 +118,25 @@ def wait_for_run(client: Client, workobject: str, timeout: float) -> m.Status:
         time.sleep(BUSY_RETRY_S)
 
 
-def measurement_robot(client: Client, cell: Cell, workobject: str, wait: float = 60.0) -> RobotReport:
-    """Train every correction point, perform one fly-by measurement run, wait for it."""
+def measurement_robot(client: Client, cell: Cell, workobject: str, wait: float = 60.0,
+                      located: bool = False) -> RobotReport:
+    """Train every correction point, perform one fly-by measurement run, wait for it.
+
+    ``located``: first measure ``<workobject>/locate`` at the taught poses, fetch its LOCATION
+    and measure ``workobject`` with the program's frame shifted by it (at the taught poses if
+    the location is UNUSABLE); the report is of the second run.
+    """
     start, robot = time.monotonic(), cell.sensor.robot
     client.hello(robot)
     client.select(cell.name, "measure")
     plan = plan_measurement(cell)  # the controller reports the configuration it moves in
     trained, trigger = train_points(client, cell, plan)
+    if located:
+        first, trigger = measurement_run(client, cell, plan, workobject + LOCATE_SUFFIX, trigger, wait)
+        if first.run_state == m.RunState.READY:
+            loc = client.location(workobject + LOCATE_SUFFIX)
+            if usable(loc):
+                plan = shifted_plan(cell, shift_pose(loc))
     status, _ = measurement_run(client, cell, plan, workobject, trigger, wait)
     return RobotReport(robot, "measure", workobject, status.run_id, status.run_state.name, tuple(trained), (),
                        client.attempts, time.monotonic() - start)
