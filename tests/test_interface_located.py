@@ -254,3 +254,18 @@ def test_serve_and_robot_sim_processes_located(tmp_path, cell, in_process):
     assert [r["status"].lower() for r in program["rows"]] == list(table.statuses)
     np.testing.assert_allclose([r["correction_mm_deg"] for r in program["rows"]],
                                correction_to_mm_deg(table.corrections), atol=2e-4)
+
+
+def test_a_line_server_answers_location_from_its_measurement_station():
+    """Served on a line too (the measurement station's hub): NO_RUN before any run, not UNKNOWN_TYPE."""
+    from pathcorr.interface.line_hub import LineHub
+    from pathcorr.interface.line_session import LineSession
+    from pathcorr.line.loader import load_line
+    from pathcorr.simulation.line_world import LineSensor
+
+    line = load_line()
+    session = LineSession(LineHub(line, Station(line.cell, LineSensor(line, 3))), "line")
+    assert isinstance(session.handle(m.Hello("weld1")), m.HelloReply)
+    reply = session.handle(m.LocationRequest(""))
+    assert isinstance(reply, m.ErrorReply) and reply.code == ErrorCode.NO_RUN
+    assert reply.request_type == m.MsgType.LOCATION_REQUEST
