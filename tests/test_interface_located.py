@@ -269,3 +269,24 @@ def test_a_line_server_answers_location_from_its_measurement_station():
     reply = session.handle(m.LocationRequest(""))
     assert isinstance(reply, m.ErrorReply) and reply.code == ErrorCode.NO_RUN
     assert reply.request_type == m.MsgType.LOCATION_REQUEST
+
+
+def test_the_simulated_world_shifts_for_a_located_run_only(cell, in_process):
+    """``WO`` after a finished ``WO/locate``: the plan of the shifted program; ``WO/locate`` itself
+    and a work object without a locate run: the taught plan."""
+    locate, _ = in_process
+    sensor = LocatingSensor(cell, SEED)
+
+    class _Runs:
+        def finished_run(self, workobject):
+            located = workobject == WO + LOCATE_SUFFIX
+            return dataclasses.replace(locate, workobject=workobject) if located else None
+
+    sensor.run_begin(WO, _Runs())
+    assert sensor.location is not None
+    want = shift_pose(sensor.location) @ sensor.taught_plan.reported  # the robot reports where it was
+    np.testing.assert_allclose(sensor.plan.reported[:, :3, 3], want[:, :3, 3], atol=1e-5)
+    assert np.abs(sensor.plan.reported[:, :3, 3] - sensor.taught_plan.reported[:, :3, 3]).max() > 1e-3
+    for other in (WO + LOCATE_SUFFIX, "WO-8"):
+        sensor.run_begin(other, _Runs())
+        assert sensor.location is None and sensor.plan is sensor.taught_plan

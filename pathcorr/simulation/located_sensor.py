@@ -61,6 +61,14 @@ class LocatingSensor(SimulatedSensor):
         if usable(loc):
             self.plan, self.location = shifted_plan(self.cell, shift_pose(loc), self.mode), loc
 
+    def training_profile(self, point: int, offset: np.ndarray) -> np.ndarray:
+        """Trainings are at the taught poses, also after a shifted run was dropped (ABORT)."""
+        plan, self.plan = self.plan, self.taught_plan
+        try:
+            return super().training_profile(point, offset)
+        finally:
+            self.plan = plan
+
     def run_profiles(self, triggers: np.ndarray) -> np.ndarray:
         try:
             return super().run_profiles(triggers)
