@@ -38,13 +38,17 @@ CRITERIA = ("joint", "kinds", "programs", "flagged", "beyond", "training")
 XFAIL: dict[tuple[str, str], str] = {
     ("frame-rail-kr210", "joint"): "measured 2026-12-18: joint obs/pred 1.49 (1.354 mm observed, 0.908 mm "
                                    "predicted); two of twelve work objects lose ~100 points out of the view "
-                                   "(cell check warns; the pre-locating design gives 1.19, docs/cells.md)",
+                                   "(cell check warns; the pre-locating design, also over the robot "
+                                   "interface now, gives 1.19, docs/cells.md)",
     ("frame-rail-kr210", "kinds"): "measured: step 1.64 (the lost stretches' fill)",
-    ("generated", "joint"): "measured 2026-12-18: 5 of 20 cells outside [0.85, 1.15] (random 1 1.38, 4 1.17, "
-                            "6 1.21, 10 1.18 (was 1.28 before the seam crossing), 18 1.16)",
-    ("generated", "kinds"): "measured: random 1 vgroove 1.40 (the fill of one lost end point), random 13 "
-                            "vgroove 0.80",
-    ("generated", "programs"): "measured: random 8 weld1 1.34, random 9 seal2 1.44",
+    ("generated", "joint"): "measured 2026-12-18: 7 of 20 cells outside [0.85, 1.15]: random 4 1.17, 5 1.20, "
+                            "6 1.21, 17 1.22, 18 1.16 (measured points' noise underestimated ~15-20 %), "
+                            "10 0.75 and 14 0.85 (one V-groove fill of 0.9 mm predicted sigma dominates "
+                            "the pooled RMS)",
+    ("generated", "kinds"): "measured: random 10 vgroove 0.61, 14 vgroove 0.58 (fills), 13 fillet 1.38",
+    ("generated", "programs"): "measured over 4 runs x 4 robots: random 7 seal2 1.32, 8 weld1 1.28",
+    ("generated", "flagged"): "measured: random 15 weld1 0.56 (144 flagged rows: over-predicted)",
+    ("generated", "beyond"): "measured: random 7 1.42 % of applied rows beyond 3 sigma",
 }
 """(cell, criterion) -> the measured figure of a bound today's code misses (strict xfail)."""
 

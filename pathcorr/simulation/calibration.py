@@ -90,6 +90,9 @@ class CellCalibration:
     failures: tuple[str, ...]
     training_scale: float = float("nan")
     training_flagged: bool = False
+    z_rms: float = float("nan")
+    """``sqrt(mean(error^2 / variance))`` over the points: 1 when every sigma is honest, and,
+    unlike the pooled ratio, not ruled by a few points of large predicted sigma (fills)."""
 
 
 def _ratio(sq_error: np.ndarray, variance: np.ndarray) -> tuple[float, float, float]:
@@ -203,6 +206,8 @@ def calibrate(cell: Cell, runs: int, seed: int = 0, located: bool = False,
     var_all = np.concatenate(var) if var else np.zeros(0)
     kinds_all = np.array(kinds)
     obs, pred, ratio = _ratio(sq_all, var_all)
+    fine = np.isfinite(sq_all) & np.isfinite(var_all) & (var_all > 0)
+    z_rms = float(np.sqrt(np.mean(sq_all[fine] / var_all[fine]))) if np.any(fine) else float("nan")
     per_kind = {k: _ratio(sq_all[kinds_all == k], var_all[kinds_all == k])[2]
                 for k in sorted(set(point_kind))}
     programs, all_d2 = [], []
@@ -217,4 +222,4 @@ def calibrate(cell: Cell, runs: int, seed: int = 0, located: bool = False,
     d2 = np.concatenate(all_d2) if all_d2 else np.zeros(0)
     return CellCalibration(cell.name, done, n, obs, pred, ratio, per_kind, tuple(programs),
                            float(np.mean(d2 > CHI2_3_THREE_SIGMA)) if len(d2) else float("nan"),
-                           tuple(failures), training.scale, training.flagged)
+                           tuple(failures), training.scale, training.flagged, z_rms)
