@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import json
 import zlib
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -135,3 +136,9 @@ def decode_raw(meta: Buffer | None, chunk: Buffer | None, shape: tuple[int, ...]
     if len(data) != size * dtype.itemsize:
         raise ValueError(f"its chunk holds {len(data)} bytes, expected {size * dtype.itemsize}")
     return np.frombuffer(data, dtype=dtype).reshape(shape)
+
+
+def decode_recorded(meta: Buffer | None, chunk: Buffer | None, spec: Mapping[str, Any]) -> np.ndarray:
+    """An array of its own from its metadata document and chunk, as its completion-record
+    entry ``spec`` (shape, dtype) says."""
+    return decode_raw(meta, chunk, tuple(spec["shape"]), np.dtype(spec["dtype"]).newbyteorder("<"))

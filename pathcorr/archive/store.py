@@ -42,7 +42,7 @@ from zarr.storage import LocalStore
 
 from pathcorr.errors import ArchiveError, unknown_choice
 
-from .arrays import chunk_key, crc, decode_raw, encode_chunk, metadata_doc, prepare
+from .arrays import chunk_key, crc, decode_recorded, encode_chunk, metadata_doc, prepare
 from .integrity import (
     COMPLETE_ATTR,
     FORMAT_ATTR,
@@ -75,11 +75,6 @@ from .packing import PACK, PACK_ATTR, is_packed, pack, packed_names, unpack
 _ERRORS = (OSError, ValueError, KeyError, TypeError, IndexError, RuntimeError)
 """What zarr, numcodecs, json and the stores raise on bad data (wrapped into ArchiveError)."""
 _CONCURRENCY = 64
-
-
-def _decode(meta: Buffer | None, chunk: Buffer | None, spec: Mapping[str, Any]) -> np.ndarray:
-    """An array of its own from its metadata document and chunk, as its record ``spec`` says."""
-    return decode_raw(meta, chunk, tuple(spec["shape"]), np.dtype(spec["dtype"]).newbyteorder("<"))
 
 
 class ArchiveStore:
@@ -221,7 +216,7 @@ class ArchiveStore:
             what = (f"array {n!r}" if n != PACK else f"the pack {PACK!r} holding array"
                     + ("s " if len(packed) > 1 else " ") + ", ".join(map(repr, packed)))
             arrays[n] = self._read_array(path, specs[n], functools.partial(
-                _decode, next(got), next(got), specs[n]), what)
+                decode_recorded, next(got), next(got), specs[n]), what)
         for n in packed:
             arrays[n] = self._read_array(path, specs[n], functools.partial(unpack, arrays[PACK], specs[n]),
                                          f"array {n!r} (packed in {PACK!r})")
