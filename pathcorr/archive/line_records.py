@@ -20,14 +20,13 @@ A work object's record across stations is its measurement run and every visit na
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import datetime
 
 import numpy as np
 
-from pathcorr.archive.records import software_versions, utc_time
+from pathcorr.archive.records import CellRecord, software_versions, utc_time
 from pathcorr.archive.results import _tables_from, _tables_node
 from pathcorr.archive.store import COMPLETE, ArchiveStore, Node
 from pathcorr.errors import ArchiveError
@@ -38,17 +37,9 @@ LINES, STATIONS = "lines", "stations"
 
 
 @dataclass(frozen=True)
-class LineRecord:
-    """A line file as loaded: its name, where it was read from, and its text."""
-
-    name: str
-    source: str
-    text: str
-
-    @property
-    def sha256(self) -> str:
-        """SHA-256 (hex) of the text, UTF-8 encoded."""
-        return hashlib.sha256(self.text.encode("utf-8")).hexdigest()
+class LineRecord(CellRecord):
+    """A line file as loaded: its name, where it was read from, and its text (the fields and
+    the ``sha256`` of a :class:`~pathcorr.archive.records.CellRecord`)."""
 
 
 @dataclass(frozen=True, eq=False)
