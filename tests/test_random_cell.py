@@ -22,6 +22,7 @@ def generated():
     return [random_cell_data(np.random.default_rng(s)) for s in SEEDS]
 
 
+@pytest.mark.slow  # 28 s: twenty checked draws (the any-cell Monte-Carlo draws twenty more)
 def test_twenty_seeds_give_twenty_valid_cells_of_every_kind(generated, tmp_path):
     kinds, families, poses = set(), set(), set()
     for k, data in enumerate(generated):
