@@ -139,6 +139,35 @@ def _prefix(y, z, a, b, cum):
 
 
 @njit(cache=True, error_model="numpy")
+def _weighted_prefix(y, z, w, a, b, cum):
+    """Prefix sums of (w, w y, w z, w yy, w zz, w yz) over ``[a, b)`` into ``cum[:6]``
+    (:func:`_prefix` with per-point weights ``w``)."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    s4 = 0.0
+    s5 = 0.0
+    for r in range(6):
+        cum[r, 0] = 0.0
+    for k in range(b - a):
+        i = a + k
+        wi = w[i]
+        s0 += wi
+        s1 += wi * y[i]
+        s2 += wi * z[i]
+        s3 += wi * y[i] * y[i]
+        s4 += wi * z[i] * z[i]
+        s5 += wi * y[i] * z[i]
+        cum[0, k + 1] = s0
+        cum[1, k + 1] = s1
+        cum[2, k + 1] = s2
+        cum[3, k + 1] = s3
+        cum[4, k + 1] = s4
+        cum[5, k + 1] = s5
+
+
+@njit(cache=True, error_model="numpy")
 def _tls_cost(cum, lo, hi):
     """Weighted TLS cost (m^2) of prefix range ``[lo, hi)``; 1e300 if it has no weight."""
     sw = cum[0, hi] - cum[0, lo]

@@ -28,6 +28,7 @@ from pathcorr.features._fit import (
     _best_in_prefix,
     _irls_pass,
     _median_abs_residual,
+    _weighted_prefix,
     intersect,
     residual,
     select,
@@ -156,29 +157,7 @@ def _robust_split(y, z, lo, hi, line, scale, w, cum):
                 j -= 1
             five[j] = v
         w[i] = 0.0 if abs(cum[5, i - lo] - five[q // 2]) > _WILD * scale else 1.0
-    s0 = 0.0
-    s1 = 0.0
-    s2 = 0.0
-    s3 = 0.0
-    s4 = 0.0
-    s5 = 0.0
-    for r_ in range(6):
-        cum[r_, 0] = 0.0
-    for k in range(n):
-        i = lo + k
-        wi = w[i]
-        s0 += wi
-        s1 += wi * y[i]
-        s2 += wi * z[i]
-        s3 += wi * y[i] * y[i]
-        s4 += wi * z[i] * z[i]
-        s5 += wi * y[i] * z[i]
-        cum[0, k + 1] = s0
-        cum[1, k + 1] = s1
-        cum[2, k + 1] = s2
-        cum[3, k + 1] = s3
-        cum[4, k + 1] = s4
-        cum[5, k + 1] = s5
+    _weighted_prefix(y, z, w, lo, hi, cum)
     k = _best_in_prefix(cum, n, MIN_PIECE, 0, -1, max(1, n // 96))
     return lo + k if k >= 0 else -1
 
